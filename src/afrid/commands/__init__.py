@@ -1,0 +1,1 @@
+"""One small click module per subcommand; each reads files, calls the library, writes files."""

@@ -1,0 +1,377 @@
+"""Model objects: a local linear ARX model, its Gaussian validity, and the ARX network.
+
+All three are frozen dataclasses, validated on construction; arrays are stored as read-only
+copies. Conventions (SPEC.md): a local model predicts
+
+    y(k) = -sum_{i=1..ny} a_i y(k-i) + sum_{j=1..nb} b_j u(k-j) + c,
+
+with ``b`` stored with its ``d`` leading delay zeros (``nb = d + nu``) and, by default, the
+offset of paper Eq. 10, ``c = y_e (1 + sum a) - u_e sum b``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .errors import ModelError
+
+__all__ = ["LTH", "PATHS", "LocalARX", "Validity", "PathNetwork", "Network", "eq10_offset"]
+
+LTH = 14.64
+PATHS = ("air", "fuel")
+#: the input and output column of each path (signal-table names)
+PATH_SIGNALS = {"air": ("tr", "ma"), "fuel": ("fp", "mf")}
+
+
+def _frozen_array(value: Any, name: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{name} must be a sequence of numbers, got {value!r}") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{name} must be finite, got {arr.tolist()!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _finite(value: Any, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{name} must be a number, got {value!r}") from exc
+    if not math.isfinite(out):
+        raise ModelError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def eq10_offset(a: np.ndarray, b: np.ndarray, u_e: float, y_e: float) -> float:
+    """Offset of a local model from its steady state (paper Eq. 10)."""
+    return float(y_e * (1.0 + np.sum(a)) - u_e * np.sum(b))
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LocalARX:
+    """A local linear ARX model of one path at one operating point.
+
+    Parameters
+    ----------
+    a : sequence of float
+        Autoregressive coefficients ``a_1..a_ny`` (``ny >= 1``).
+    b : sequence of float
+        Input coefficients ``b_1..b_nb`` including the ``d`` leading delay zeros.
+    d : int
+        Transport delay in samples: ``b_1..b_d`` are zero.
+    u_e, y_e : float
+        Steady input and output of the operating point (Eq. 10).
+    ne_e, tr_e : float
+        Validity centre: engine speed [1/min] and throttle [%] of the operating point.
+    c : float, optional
+        Offset; by default Eq. 10 from ``u_e`` and ``y_e``.
+    op, path : str
+        Operating-point label (``"OP1"``) and path (``"air"`` or ``"fuel"``).
+    sample_time : float
+        Sample time in seconds.
+    quality : mapping
+        Figures of the identification (``ssr_sim``, ``fit_percent``, ``n_est``, ``n_val``,
+        ``a_std``, ``b_std``); empty for published models.
+
+    Examples
+    --------
+    >>> m = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=2.0, y_e=4.0, ne_e=1000, tr_e=4,
+    ...              op="OP1", path="air")
+    >>> m.static_gain, m.c
+    (2.0, -0.0)
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    d: int
+    u_e: float
+    y_e: float
+    ne_e: float
+    tr_e: float
+    c: float | None = None
+    op: str = ""
+    path: str = "air"
+    sample_time: float = 0.1
+    quality: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        a = _frozen_array(self.a, "a")
+        b = _frozen_array(self.b, "b")
+        if a.size < 1:
+            raise ModelError(f"a must have at least one coefficient (ny >= 1), got {a.tolist()}")
+        if isinstance(self.d, bool) or int(self.d) != self.d or self.d < 0:
+            raise ModelError(f"d must be a whole number >= 0, got {self.d!r}")
+        d = int(self.d)
+        if b.size <= d:
+            raise ModelError(
+                f"b must hold the {d} delay zeros and at least one coefficient "
+                f"(length > d = {d}), got length {b.size}"
+            )
+        if np.any(b[:d] != 0.0):
+            raise ModelError(f"b_1..b_{d} must be zero for delay d = {d}, got {b[:d].tolist()}")
+        if self.path not in PATHS:
+            raise ModelError(f"path must be 'air' or 'fuel', got {self.path!r}")
+        ts = _finite(self.sample_time, "sample_time")
+        if ts <= 0:
+            raise ModelError(f"sample_time must be > 0 s, got {ts!r}")
+        u_e = _finite(self.u_e, "u_e")
+        y_e = _finite(self.y_e, "y_e")
+        c = eq10_offset(a, b, u_e, y_e) if self.c is None else _finite(self.c, "c")
+        for name, value in (
+            ("a", a), ("b", b), ("d", d), ("u_e", u_e), ("y_e", y_e), ("c", c),
+            ("ne_e", _finite(self.ne_e, "ne_e")), ("tr_e", _finite(self.tr_e, "tr_e")),
+            ("sample_time", ts), ("op", str(self.op)), ("quality", dict(self.quality)),
+        ):
+            object.__setattr__(self, name, value)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, LocalARX):
+            return NotImplemented
+        return all(
+            np.array_equal(getattr(self, f), getattr(other, f)) if f in ("a", "b")
+            else getattr(self, f) == getattr(other, f)
+            for f in ("a", "b", "d", "u_e", "y_e", "ne_e", "tr_e", "c", "op", "path",
+                      "sample_time", "quality")
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # holds arrays
+
+    # --- structure -------------------------------------------------------------------------
+    @property
+    def ny(self) -> int:
+        return int(self.a.size)
+
+    @property
+    def nb(self) -> int:
+        return int(self.b.size)
+
+    @property
+    def nu(self) -> int:
+        return self.nb - self.d
+
+    @property
+    def n_params(self) -> int:
+        return self.ny + self.nu
+
+    # --- properties that follow from the parameters ---------------------------------------
+    @property
+    def static_gain(self) -> float:
+        """Steady-state gain dy/du = sum b / (1 + sum a)."""
+        den = 1.0 + float(np.sum(self.a))
+        return float(np.sum(self.b)) / den if den != 0.0 else math.inf
+
+    @property
+    def poles(self) -> np.ndarray:
+        """Roots of A(z) = z^ny + a_1 z^(ny-1) + ... + a_ny."""
+        return np.roots(np.concatenate(([1.0], self.a)))
+
+    @property
+    def max_pole_modulus(self) -> float:
+        return float(np.max(np.abs(self.poles)))
+
+    @property
+    def is_stable(self) -> bool:
+        return self.max_pole_modulus < 1.0
+
+    @property
+    def dominant_time_constant(self) -> float:
+        """Time constant [s] of the slowest pole, ``-T / ln|p|`` (inf if not stable)."""
+        r = self.max_pole_modulus
+        if r >= 1.0:
+            return math.inf
+        if r == 0.0:
+            return 0.0
+        return -self.sample_time / math.log(r)
+
+    def steady_output(self, u: float) -> float:
+        """Output in steady state for a constant input ``u``."""
+        return (float(np.sum(self.b)) * u + self.c) / (1.0 + float(np.sum(self.a)))
+
+    def with_offset(self, c: float | None) -> LocalARX:
+        """A copy with another offset ``c`` (``None``: the Eq. 10 offset)."""
+        return replace(self, c=c)
+
+    def step_response(self, n: int, amplitude: float = 1.0) -> np.ndarray:
+        """Deviation response to a step of ``amplitude`` at k = 0, ``n`` samples."""
+        from scipy.signal import lfilter
+
+        u = np.full(n, amplitude)
+        return lfilter(np.concatenate(([0.0], self.b)), np.concatenate(([1.0], self.a)), u)
+
+
+def _sigma(value: Any, name: str) -> float:
+    try:
+        s = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{name} must be a number or inf, got {value!r}") from exc
+    if math.isnan(s) or s <= 0:
+        raise ModelError(f"{name} must be > 0 (inf allowed), got {value!r}")
+    return s
+
+
+@dataclass(frozen=True, kw_only=True)
+class Validity:
+    """Gaussian validity of a local model (SPEC conventions, paper Eq. 3-4 and Table IV).
+
+    ``rho = exp(-((ne - ne_e)/sigma_ne)^2 - ((tr_d - tr_e)/sigma_tr)^2)`` with ``sigma_tr``
+    the ``above`` width when ``tr_d >= tr_e`` and the ``below`` width otherwise; an infinite
+    width drops its term.
+    """
+
+    ne_e: float
+    tr_e: float
+    sigma_ne: float = 260.0
+    sigma_tr_above: float = 0.4
+    sigma_tr_below: float = 0.4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ne_e", _finite(self.ne_e, "ne_e"))
+        object.__setattr__(self, "tr_e", _finite(self.tr_e, "tr_e"))
+        for name in ("sigma_ne", "sigma_tr_above", "sigma_tr_below"):
+            object.__setattr__(self, name, _sigma(getattr(self, name), name))
+
+    def log_rho(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
+        """Logarithm of the unnormalised validity (finite everywhere, unlike ``rho``)."""
+        ne = np.asarray(ne, dtype=float)
+        tr_delayed = np.asarray(tr_delayed, dtype=float)
+        out = -np.square((ne - self.ne_e) / self.sigma_ne)
+        dt = tr_delayed - self.tr_e
+        sigma = np.where(dt >= 0.0, self.sigma_tr_above, self.sigma_tr_below)
+        return out - np.square(dt / sigma)
+
+    def rho(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
+        return np.exp(self.log_rho(ne, tr_delayed))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PathNetwork:
+    """The local models of one path with their validity functions."""
+
+    path: str
+    models: tuple[LocalARX, ...]
+    validities: tuple[Validity, ...]
+
+    def __post_init__(self) -> None:
+        if self.path not in PATHS:
+            raise ModelError(f"path must be 'air' or 'fuel', got {self.path!r}")
+        models = tuple(self.models)
+        validities = tuple(self.validities)
+        if not models:
+            raise ModelError(f"the {self.path} path must have at least one local model")
+        if len(models) != len(validities):
+            raise ModelError(
+                f"the {self.path} path needs one validity per model, got {len(models)} models "
+                f"and {len(validities)} validities"
+            )
+        for m in models:
+            if m.path != self.path:
+                raise ModelError(
+                    f"model {m.op} is a {m.path}-path model, it cannot be in the {self.path} path"
+                )
+        times = {m.sample_time for m in models}
+        if len(times) > 1:
+            raise ModelError(
+                f"the {self.path}-path models must share one sample time, got "
+                f"{sorted(times)} s; refit them at one sample time"
+            )
+        centres = [(v.ne_e, v.tr_e) for v in validities]
+        if len(set(centres)) != len(centres):
+            dup = [m.op for m, c in zip(models, centres, strict=True) if centres.count(c) > 1]
+            raise ModelError(
+                f"the {self.path}-path models {dup} share a validity centre; each model needs "
+                "its own operating point"
+            )
+        object.__setattr__(self, "models", models)
+        object.__setattr__(self, "validities", validities)
+
+    @property
+    def sample_time(self) -> float:
+        return self.models[0].sample_time
+
+    @property
+    def ops(self) -> tuple[str, ...]:
+        return tuple(m.op for m in self.models)
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Parameters padded to common lengths: ``A (nM, ny_max)``, ``B (nM, nb_max)``, ``c``."""
+        ny = max(m.ny for m in self.models)
+        nb = max(m.nb for m in self.models)
+        A = np.zeros((len(self.models), ny))
+        B = np.zeros((len(self.models), nb))
+        for h, m in enumerate(self.models):
+            A[h, : m.ny] = m.a
+            B[h, : m.nb] = m.b
+        return A, B, np.array([m.c for m in self.models])
+
+    def log_weights_unnormalised(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
+        return np.stack([v.log_rho(ne, tr_delayed) for v in self.validities], axis=-1)
+
+    def weights(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
+        """Normalised weights ``(..., nM)`` at the given operating points (Eq. 5).
+
+        Computed in the log domain with the largest term taken out, so the weights sum to one
+        even far outside the grid, where every ``rho`` underflows to zero.
+        """
+        logw = self.log_weights_unnormalised(ne, tr_delayed)
+        logw -= logw.max(axis=-1, keepdims=True)
+        w = np.exp(logw)
+        w /= w.sum(axis=-1, keepdims=True)
+        return w
+
+    def with_models(self, models: Sequence[LocalARX]) -> PathNetwork:
+        return replace(self, models=tuple(models))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Network:
+    """The AFR model: an air-path and a fuel-path network, lambda = ma / (Lth mf) (Eq. 12).
+
+    Either path may be absent (a network identified for one path only).
+    """
+
+    air: PathNetwork | None = None
+    fuel: PathNetwork | None = None
+    delta: int = 5
+    lth: float = LTH
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.air is None and self.fuel is None:
+            raise ModelError("a network needs at least one path (air or fuel)")
+        for name, p in (("air", self.air), ("fuel", self.fuel)):
+            if p is not None and p.path != name:
+                raise ModelError(f"the {name} slot holds a {p.path}-path network")
+        if isinstance(self.delta, bool) or int(self.delta) != self.delta or self.delta < 0:
+            raise ModelError(f"delta must be a whole number of samples >= 0, got {self.delta!r}")
+        object.__setattr__(self, "delta", int(self.delta))
+        lth = _finite(self.lth, "lth")
+        if lth <= 0:
+            raise ModelError(f"lth must be > 0, got {lth!r}")
+        object.__setattr__(self, "lth", lth)
+        if self.air is not None and self.fuel is not None:
+            if self.air.sample_time != self.fuel.sample_time:
+                raise ModelError(
+                    f"both paths must share one sample time, got air {self.air.sample_time} s "
+                    f"and fuel {self.fuel.sample_time} s"
+                )
+        object.__setattr__(self, "meta", dict(self.meta))
+
+    @property
+    def sample_time(self) -> float:
+        return (self.air or self.fuel).sample_time  # type: ignore[union-attr]
+
+    def paths(self) -> tuple[PathNetwork, ...]:
+        return tuple(p for p in (self.air, self.fuel) if p is not None)
+
+    def path(self, name: str) -> PathNetwork:
+        p = {"air": self.air, "fuel": self.fuel}.get(name)
+        if p is None:
+            raise ModelError(f"the network has no {name} path; assemble it with {name} models")
+        return p

@@ -1,0 +1,114 @@
+"""Every figure afrid draws; matplotlib is imported here only (Agg backend, files only)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .model import Network, PathNetwork  # noqa: E402
+
+__all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation"]
+
+_UNITS = {"air": ("tr [%]", "ma [g/cyl]"), "fuel": ("fp [ms]", "mf [g/cyl]")}
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike) -> None:
+    fig.tight_layout()
+    tmp = f"{path}.tmp.png"
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def plot_step_responses(path: PathNetwork, out: str | os.PathLike, seconds: float = 3.5) -> None:
+    """Unit step responses of every local model of a path (as the paper's Fig. 6b / 7b)."""
+    n = int(round(seconds / path.sample_time)) + 1
+    t = np.arange(n) * path.sample_time
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in path.models:
+        ax.step(t, m.step_response(n), where="post", label=f"{m.op} (d={m.d})")
+    u, y = _UNITS[path.path]
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"response to a unit step, {y.split()[0]} per {u.split()[0]}")
+    ax.set_title(f"{path.path} path: step responses of the local models")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+    _save(fig, out)
+
+
+def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
+    """Normalised weighting functions over (ne, tr) (as the paper's Fig. 8 / 9)."""
+    ne_c = np.array([v.ne_e for v in path.validities])
+    tr_c = np.array([v.tr_e for v in path.validities])
+    ne = np.linspace(ne_c.min() - 300, ne_c.max() + 300, 121)
+    tr = np.linspace(tr_c.min() - 1.5, tr_c.max() + 1.5, 121)
+    NE, TR = np.meshgrid(ne, tr)
+    W = path.weights(NE, TR)
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    for h, m in enumerate(path.models):
+        ax.plot_surface(NE, TR, W[..., h], alpha=0.5, linewidth=0, label=m.op)
+    ax.scatter(ne_c, tr_c, np.ones_like(ne_c), color="k", s=12)
+    ax.set_xlabel("ne [1/min]")
+    ax.set_ylabel("tr(k-delta) [%]")
+    ax.set_zlabel("normalised weight")
+    ax.set_title(f"{path.path} path: validity functions")
+    _save(fig, out)
+
+
+def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "") -> None:
+    """Inputs and simulated outputs of a scenario (as the paper's Fig. 13 / 14)."""
+    cols = [c for c in ("ne", "tr", "fp", "ma_s", "mf_s", "lambda_s") if c in frame]
+    fig, axes = plt.subplots(len(cols), 1, figsize=(8, 1.6 * len(cols)), sharex=True)
+    labels = {"ne": "ne [1/min]", "tr": "tr [%]", "fp": "fp [ms]", "ma_s": "ma_s [g/cyl]",
+              "mf_s": "mf_s [g/cyl]", "lambda_s": "lambda_s [-]"}
+    for ax, col in zip(np.atleast_1d(axes), cols, strict=True):
+        ax.plot(frame["time"], frame[col], lw=1)
+        ax.set_ylabel(labels[col], fontsize=8)
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    _save(fig, out)
+
+
+def plot_validation(
+    results: Sequence[tuple[str, pd.DataFrame, dict]], out: str | os.PathLike, title: str
+) -> None:
+    """Measured and simulated lambda, one panel per experiment (as the paper's Fig. 11 / 12).
+
+    ``results`` holds ``(key, frame with time, lambda, lambda_s, metrics)`` per experiment.
+    """
+    n = len(results)
+    cols = 3 if n > 4 else max(n, 1)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.4 * rows), squeeze=False)
+    for ax, (key, frame, metrics) in zip(axes.flat, results, strict=False):
+        ax.plot(frame["time"], frame["lambda"], lw=0.8, label="measured")
+        ax.plot(frame["time"], frame["lambda_s"], lw=0.8, label="simulated")
+        ax.set_title(f"{key}: fit {metrics['fit_percent']:.1f} %", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title)
+    _save(fig, out)
+
+
+def network_figures(network: Network, folder: str | os.PathLike) -> list[str]:
+    """Step responses and weights of every path of a network into ``folder``; their paths."""
+    written = []
+    for p in network.paths():
+        for name, fn in (("steps", plot_step_responses), ("weights", plot_weights)):
+            target = os.path.join(folder, f"{p.path}-{name}.png")
+            fn(p, target)
+            written.append(target)
+    return written

@@ -1,0 +1,307 @@
+"""Global simulation of the ARX network (paper Eq. 6-9 and 12): the one hot loop.
+
+At every sample the local models' parameters are blended by the normalised validity weights
+at the operating point ``phi(k) = [ne(k), tr(k - delta)]``, and the blended ARX recursion is
+advanced one step. Blending is vectorised over the whole record (one matrix product per
+parameter block); the recursion, which cannot be vectorised because each output feeds the
+next, runs in a small compiled kernel (numba, see docs/dependencies.md).
+
+Initial state (SPEC.md): inputs before k = 0 equal their value at k = 0; outputs before k = 0
+equal the steady state of the model frozen at the first sample; ``tr(k - delta)`` for
+``k < delta`` is ``tr(0)``.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from .errors import DataError, ModelError
+from .files import Table, require_columns
+from .model import Network, PathNetwork
+from .signals import experiment_rows, time_step
+
+__all__ = [
+    "delayed",
+    "path_weights",
+    "blended_parameters",
+    "simulate_path",
+    "simulate",
+    "Simulation",
+    "simulate_table",
+]
+
+
+_CHUNK = 8192
+_PARALLEL_MIN = 100_000
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _log_weights(ne, trd, cn, isn, ct, isa, isb, out):  # pragma: no cover - compiled
+    """Log validities, each row shifted so its largest entry is 0 (exp never all-underflows)."""
+    n, nm = out.shape
+    for k in range(n):
+        x = ne[k]
+        t = trd[k]
+        for h in range(nm):
+            dt = t - ct[h]
+            s = isa[h] if dt >= 0.0 else isb[h]
+            out[k, h] = -((x - cn[h]) * isn[h]) ** 2 - (dt * s) ** 2
+        top = out[k, 0]
+        for h in range(1, nm):
+            top = max(top, out[k, h])
+        for h in range(nm):
+            out[k, h] -= top
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _blended_recursion(w, theta_t, ny, u, y, k0, y0, u0):  # pragma: no cover - compiled
+    """Advance the blended ARX recursion over samples k0 .. k0 + len(w) - 1 of ``y``.
+
+    ``theta_t[:, h] = [c, a_1..a_ny, b_1..b_nb]`` of model h (padded); ``w`` holds
+    unnormalised weights. Each blended coefficient is a short dot product over the models,
+    formed where it is used (no temporary, so the compiler keeps it in registers).
+    """
+    n, nm = w.shape
+    npar = theta_t.shape[0]
+    nb = npar - 1 - ny
+    for r in range(n):
+        k = k0 + r
+        tot = 0.0
+        acc = 0.0
+        for h in range(nm):
+            tot += w[r, h]
+            acc += w[r, h] * theta_t[0, h]
+        for i in range(ny):
+            j = k - 1 - i
+            past = y[j] if j >= 0 else y0
+            s = 0.0
+            for h in range(nm):
+                s += w[r, h] * theta_t[1 + i, h]
+            acc -= s * past
+        for i in range(nb):
+            j = k - 1 - i
+            past = u[j] if j >= 0 else u0
+            s = 0.0
+            for h in range(nm):
+                s += w[r, h] * theta_t[1 + ny + i, h]
+            acc += s * past
+        y[k] = acc / tot
+
+
+def delayed(x: np.ndarray, delta: int) -> np.ndarray:
+    """``x(k - delta)`` with ``x(0)`` before the start (SPEC convention)."""
+    x = np.asarray(x, dtype=float)
+    if delta == 0 or x.size == 0:
+        return x
+    out = np.empty_like(x)
+    out[:delta] = x[0]
+    out[delta:] = x[: x.size - delta] if delta < x.size else x[0]
+    return out
+
+
+def path_weights(path: PathNetwork, ne: np.ndarray, tr: np.ndarray, delta: int) -> np.ndarray:
+    """Normalised weights ``(N, nM)`` of the path's models along a record (Eq. 5)."""
+    return path.weights(np.asarray(ne, dtype=float), delayed(tr, delta))
+
+
+def blended_parameters(
+    path: PathNetwork, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weight-blended ``abar (N, ny_max)``, ``bbar (N, nb_max)``, ``cbar (N,)`` (Eq. 9)."""
+    A, B, c = path.stacked()
+    return weights @ A, weights @ B, weights @ c
+
+
+def _check_inputs(**signals: np.ndarray) -> int:
+    n = None
+    for name, x in signals.items():
+        if x.ndim != 1:
+            raise DataError(f"{name} must be one-dimensional, got shape {x.shape}")
+        if n is None:
+            n = x.size
+        elif x.size != n:
+            raise DataError(f"{name} must have {n} samples like the other inputs, got {x.size}")
+        if not np.all(np.isfinite(x)):
+            first = int(np.flatnonzero(~np.isfinite(x))[0])
+            raise DataError(f"{name} has NaN or infinite values (first at sample {first})")
+    return int(n or 0)
+
+
+def simulate_path(
+    path: PathNetwork,
+    u: np.ndarray,
+    ne: np.ndarray,
+    tr: np.ndarray,
+    delta: int,
+    *,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """Free-run simulation of one path's network (Eq. 9).
+
+    Parameters
+    ----------
+    path
+        The path's network.
+    u
+        The path's input: throttle ``tr`` [%] for air, pulse width ``fp`` [ms] for fuel.
+    ne, tr
+        Engine speed [1/min] and throttle [%]; the operating point is ``[ne(k), tr(k-delta)]``.
+    delta
+        Throttle delay of the operating point, samples.
+    weights
+        Precomputed normalised weights ``(N, nM)`` (from :func:`path_weights`).
+
+    Returns
+    -------
+    numpy.ndarray
+        The simulated output (``ma_s`` or ``mf_s``), same length as ``u``.
+
+    Examples
+    --------
+    >>> from afrid.paper import published_network
+    >>> net = published_network()
+    >>> y = simulate_path(net.air, np.full(50, 3.91), np.full(50, 1000.0), np.full(50, 3.91), 5)
+    >>> bool(abs(y[-1] - 0.1507) < 0.02)
+    True
+    """
+    u = np.ascontiguousarray(u, dtype=float)
+    ne = np.ascontiguousarray(ne, dtype=float)
+    tr = np.asarray(tr, dtype=float)
+    n = _check_inputs(u=u, ne=ne, tr=tr)
+    y = np.empty(n)
+    if n == 0:
+        return y
+    trd = np.ascontiguousarray(delayed(tr, delta))
+    A, B, c = path.stacked()
+    theta_t = np.ascontiguousarray(np.hstack([c[:, None], A, B]).T)
+    ny = A.shape[1]
+    if weights is not None:
+        weights = np.asarray(weights, dtype=float)
+        if weights.shape != (n, len(path.models)):
+            raise DataError(f"weights must have shape {(n, len(path.models))}, got {weights.shape}")
+    else:
+        cn, isn, ct, isa, isb = _validity_arrays(path)
+        buf = np.empty((min(n, _CHUNK), len(path.models)))
+    y0 = 0.0
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(n, k0 + _CHUNK)
+        if weights is None:
+            w = buf[: k1 - k0]
+            _log_weights(ne[k0:k1], trd[k0:k1], cn, isn, ct, isa, isb, w)
+            np.exp(w, out=w)
+        else:
+            w = np.ascontiguousarray(weights[k0:k1])
+        if k0 == 0:
+            w0 = w[0] / w[0].sum()
+            abar, bbar, cbar = w0 @ A, w0 @ B, w0 @ c
+            y0 = float((bbar.sum() * u[0] + cbar) / (1.0 + abar.sum()))
+        _blended_recursion(w, theta_t, ny, u, y, k0, y0, u[0])
+    return y
+
+
+def _validity_arrays(path: PathNetwork) -> tuple[np.ndarray, ...]:
+    """Centres and inverse widths of the path's validities (``1 / inf = 0`` drops a term)."""
+    v = path.validities
+    return tuple(
+        np.array(col, dtype=float)
+        for col in (
+            [x.ne_e for x in v], [1.0 / x.sigma_ne for x in v], [x.tr_e for x in v],
+            [1.0 / x.sigma_tr_above for x in v], [1.0 / x.sigma_tr_below for x in v],
+        )
+    )
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Outputs of a network simulation: ``ma_s``, ``mf_s`` [g/cyl] and ``lambda_s``."""
+
+    ma_s: np.ndarray | None
+    mf_s: np.ndarray | None
+    lambda_s: np.ndarray | None
+
+
+def simulate(
+    network: Network,
+    ne: np.ndarray,
+    tr: np.ndarray,
+    fp: np.ndarray,
+    *,
+    ma_fixed: float | None = None,
+    mf_fixed: float | None = None,
+) -> Simulation:
+    """Simulate both paths and lambda = ma_s / (Lth mf_s) (Eq. 12).
+
+    A path missing from the network can be replaced by a fixed mass (``ma_fixed`` /
+    ``mf_fixed``), as in the paper's single-path experiments; without either, ``lambda_s`` is
+    ``None``.
+    """
+    ne = np.asarray(ne, dtype=float)
+    tr = np.asarray(tr, dtype=float)
+    fp = np.asarray(fp, dtype=float)
+    _check_inputs(ne=ne, tr=tr, fp=fp)
+    jobs = {}
+    if network.air is not None:
+        jobs["air"] = (network.air, tr)
+    if network.fuel is not None:
+        jobs["fuel"] = (network.fuel, fp)
+
+    def run(name: str) -> np.ndarray:
+        path, u = jobs[name]
+        return simulate_path(path, u, ne, tr, network.delta)
+
+    if len(jobs) == 2 and ne.size >= _PARALLEL_MIN:
+        # the kernels release the GIL: the two paths are independent, so use two cores
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            out = dict(zip(jobs, pool.map(run, jobs), strict=True))
+    else:
+        out = {name: run(name) for name in jobs}
+    ma = out.get("air")
+    mf = out.get("fuel")
+    ma_l = ma if ma is not None else ma_fixed
+    mf_l = mf if mf is not None else mf_fixed
+    lam = None
+    if ma_l is not None and mf_l is not None:
+        lam = np.asarray(ma_l, dtype=float) / (network.lth * np.asarray(mf_l, dtype=float))
+        lam = np.broadcast_to(lam, ne.shape).copy()
+    return Simulation(ma_s=ma, mf_s=mf, lambda_s=lam)
+
+
+def simulate_table(network: Network, table: Table) -> pd.DataFrame:
+    """Simulate every experiment of a signal table; returns it with ``ma_s, mf_s, lambda_s``.
+
+    Raises
+    ------
+    SchemaError
+        A column of ``time, ne, tr, fp`` is missing or not numeric.
+    DataError
+        NaN in an input, a non-uniform time axis.
+    ModelError
+        The table's time step is not the model's sample time.
+    """
+    require_columns(table, ("time", "ne", "tr", "fp"), finite=True)
+    frame = table.frame
+    cols = {c: frame[c].to_numpy(dtype=float) for c in ("time", "ne", "tr", "fp")}
+    out = {name: np.full(len(frame), np.nan) for name in ("ma_s", "mf_s", "lambda_s")}
+    for key, rows in experiment_rows(frame):
+        where = table.source if key is None else f"{table.source} ({key})"
+        part = {c: (v if rows is None else v[rows]) for c, v in cols.items()}
+        step = time_step(part["time"], where)
+        if not np.isclose(step, network.sample_time, rtol=1e-6):
+            raise ModelError(
+                f"{where}: the time step is {step:.6g} s but the model's sample time is "
+                f"{network.sample_time:.6g} s; resample the input (afrid preprocess) first"
+            )
+        sim = simulate(network, part["ne"], part["tr"], part["fp"])
+        for name, target in out.items():
+            value = getattr(sim, name)
+            if value is not None:
+                if rows is None:
+                    out[name] = value
+                else:
+                    target[rows] = value
+    return frame.assign(**out)
