@@ -1,0 +1,90 @@
+"""``afrid import``: MegaLogViewer / TunerStudio ECU logs to a signal table."""
+
+from __future__ import annotations
+
+import click
+
+from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+
+__all__ = ["command"]
+
+_EXAMPLE = """
+\b
+Example:
+  afrid import drive.mlg --keep MAP,Gego,CLT -o drive.parquet
+  afrid import run.msl --afr-stoich 14.7 --map fp=PW1 --rate 20 -o run.parquet
+  afrid import a.mlg b.mlg --keep all | duckdb -c "select * from read_parquet('/dev/stdin')"
+"""
+
+
+def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
+    from ..files import display_name, write_table
+    from ..logs import parse_mapping, read_log, to_signals
+
+    try:
+        overrides = parse_mapping(mapping)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--map") from None
+    refuse_terminal_stdout(output)
+    raw = []
+    for path in logs:
+        log = read_log(path)
+        info(
+            f"{log.source}: {log.format}"
+            f"{'' if log.version is None else f' v{log.version}'}, {log.n_records} records, "
+            f"{len(log.channels)} channels, {len(log.markers)} markers"
+            f"{', ' + log.header['signature'] if log.header.get('signature') else ''}"
+        )
+        raw.append(log)
+    table = to_signals(
+        raw, mapping=overrides, afr_stoich=afr_stoich, keep=keep, rate=rate,
+        max_gap=max_gap, min_rpm=min_rpm, min_segment=min_segment,
+    )
+    meta = table.meta
+    for entry in meta["logs"]:
+        segs = entry["segments"]
+        running = [s for s in segs if s["reason"] == "running"]
+        held = sum(s["end"] - s["start"] for s in running)
+        info(
+            f"{entry['source']}: mapping "
+            + ", ".join(f"{k}<-{v}" for k, v in entry["mapping"].items())
+            + f"; {len(running)} running segment(s), {held:.1f} s usable; "
+            + ", ".join(
+                f"{sum(1 for s in segs if s['reason'] == r)} {r}"
+                for r in ("gap", "engine-off", "short")
+            )
+        )
+    rate_text = f"rate {meta['rate']:.6g} Hz" if meta["rate"] else "no rate (too few records)"
+    info(f"{rate_text}, {len(table.frame)} rows -> {display_name(output)}")
+    write_table(table.frame, output, kind="signals", meta=meta)
+
+
+@click.command("import", epilog=_EXAMPLE)
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...")
+@output_option()
+@click.option("--map", "mapping", multiple=True, metavar="COL=CHANNEL",
+              help="Use CHANNEL for column COL (ne, tr, fp, lambda, afr, maf); repeatable or "
+                   "comma-separated, e.g. --map ne=RPM,fp=PW1.")
+@click.option("--keep", multiple=True, metavar="NAMES",
+              help="Original channels to keep under their log names, comma-separated, or "
+                   "'all'.")
+@click.option("--afr-stoich", type=float, default=None, metavar="AFR",
+              help="Compute lambda = AFR / AFR_STOICH from the AFR channel (e.g. 14.7).")
+@click.option("--rate", type=float, default=None, metavar="HZ",
+              help="Sample rate of the table [Hz]. Default: 1 / the median record interval.")
+@click.option("--max-gap", type=float, default=None, metavar="S",
+              help="Longest record interval interpolated across [s]. Default: 5 samples.")
+@click.option("--min-rpm", type=float, default=300.0, show_default=True, metavar="RPM",
+              help="Below this engine speed the engine counts as off.")
+@click.option("--min-segment", type=float, default=1.0, show_default=True, metavar="S",
+              help="Running stretches shorter than this get no segment number.")
+@handle_errors
+def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
+    """Import MegaLogViewer (.mlg) / TunerStudio (.msl, .csv) ECU logs as a signal table.
+
+    Writes time (uniform, from 0), ne, tr, fp, lambda, the --keep channels and segment:
+    the number of each usable stretch, -1 in logger gaps (values NaN there), with the engine
+    off and in stretches shorter than --min-segment. The log's header, the channel mapping,
+    units, markers and segments go into the file's metadata. Progress goes to stderr.
+    """
+    _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment)
