@@ -125,14 +125,16 @@ def assemble_network(
     fuel_ops: Sequence[str] | None = None,
     extrapolate: str = "edges",
     offsets: str = "global",
-    overrides: Mapping[str, Mapping[str, float]] | None = None,
+    overrides: Mapping[tuple[str, str], Mapping[str, float]] | None = None,
     lth: float = 14.64,
 ) -> Network:
     """The network from local models of one or both paths.
 
-    ``fuel_ops`` keeps only those fuel-path models (the paper uses OP1, OP4, OP9);
-    ``fuel_sigma_tr`` is the fuel path's throttle width (default: ``sigma_tr``; the paper's
-    Table IV uses ``inf``).
+    ``fuel_ops`` keeps only those fuel-path models (the paper uses OP1, OP4, OP9).
+    ``fuel_sigma_tr`` is the fuel path's throttle width. By default it is ``inf`` (Table IV)
+    when the fuel models sit at distinct speeds; with several fuel models at one speed an
+    infinite width could not tell them apart, so the air path's ``sigma_tr`` is used.
+    ``overrides`` maps ``(path, op)`` to explicit widths.
     """
     seen: dict[tuple[str, str], LocalARX] = {}
     for m in models:
@@ -150,12 +152,17 @@ def assemble_network(
                 f"--fuel-ops names {missing}, which have no fuel-path model (have: {have})"
             )
         fuel = [m for m in fuel if m.op in set(fuel_ops)]
-    common = {"sigma_ne": sigma_ne, "extrapolate": extrapolate, "offsets": offsets,
-              "overrides": overrides}
-    fsig = sigma_tr if fuel_sigma_tr is None else fuel_sigma_tr
+    common = {"sigma_ne": sigma_ne, "extrapolate": extrapolate, "offsets": offsets}
+    if fuel_sigma_tr is None:
+        speeds = [m.ne_e for m in fuel]
+        fuel_sigma_tr = math.inf if len(set(speeds)) == len(speeds) else sigma_tr
+    by_path = {p: {op: w for (pp, op), w in (overrides or {}).items() if pp == p}
+               for p in ("air", "fuel")}
     return Network(
-        air=assemble_path(air, sigma_tr=sigma_tr, **common) if air else None,
-        fuel=assemble_path(fuel, sigma_tr=fsig, **common) if fuel else None,
+        air=assemble_path(air, sigma_tr=sigma_tr, overrides=by_path["air"], **common)
+        if air else None,
+        fuel=assemble_path(fuel, sigma_tr=fuel_sigma_tr, overrides=by_path["fuel"], **common)
+        if fuel else None,
         delta=delta,
         lth=lth,
     )

@@ -9,7 +9,6 @@ infinite throttle width (Table IV).
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Sequence
 from functools import lru_cache
 from importlib import resources
@@ -91,9 +90,6 @@ def published_network(
     unknown = sorted(set(fuel_ops) - set(ALL_OPS))
     if unknown:
         raise ModelError(f"fuel_ops must be among OP1..OP9, got {unknown}")
-    if fuel_sigma_tr is None:
-        speeds = [next(m.ne_e for m in published_models() if m.op == op) for op in fuel_ops]
-        fuel_sigma_tr = math.inf if len(set(speeds)) == len(speeds) else 0.4
     return assemble_network(
         published_models(), sigma_ne=260.0, sigma_tr=0.4, fuel_sigma_tr=fuel_sigma_tr,
         delta=PAPER_DELTA, fuel_ops=fuel_ops, extrapolate="edges", offsets=offsets,

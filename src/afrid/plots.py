@@ -51,16 +51,29 @@ def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
     tr = np.linspace(tr_c.min() - 1.5, tr_c.max() + 1.5, 121)
     NE, TR = np.meshgrid(ne, tr)
     W = path.weights(NE, TR)
-    fig = plt.figure(figsize=(7, 5))
-    ax = fig.add_subplot(projection="3d")
-    for h, m in enumerate(path.models):
-        ax.plot_surface(NE, TR, W[..., h], alpha=0.5, linewidth=0, label=m.op)
-    ax.scatter(ne_c, tr_c, np.ones_like(ne_c), color="k", s=12)
-    ax.set_xlabel("ne [1/min]")
-    ax.set_ylabel("tr(k-delta) [%]")
-    ax.set_zlabel("normalised weight")
-    ax.set_title(f"{path.path} path: validity functions")
-    _save(fig, out)
+    n = len(path.models)
+    cols = 3 if n > 3 else n
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), squeeze=False,
+                             sharex=True, sharey=True)
+    levels = np.linspace(0, 1, 11)
+    for h, (ax, m) in enumerate(zip(axes.flat, path.models, strict=False)):
+        cs = ax.contourf(NE, TR, W[..., h], levels=levels, cmap="viridis")
+        ax.plot(ne_c, tr_c, "w.", ms=4)
+        ax.plot(m.ne_e, m.tr_e, "r*", ms=9)
+        ax.set_title(m.op, fontsize=9)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("ne [1/min]", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("tr(k-delta) [%]", fontsize=8)
+    fig.colorbar(cs, ax=axes, shrink=0.8, label="normalised weight")
+    fig.suptitle(f"{path.path} path: normalised validity functions (Fig. 8 / 9)")
+    fig.savefig(f"{out}.tmp.png", dpi=110)
+    plt.close(fig)
+    os.replace(f"{out}.tmp.png", out)
 
 
 def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "") -> None:

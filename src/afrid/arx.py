@@ -1,0 +1,931 @@
+"""Least-squares identification of one local ARX model: estimation, free run, structure search.
+
+The local model of one path at one operating point is, in deviation variables
+``y = m - m_e`` and ``u = t - t_e`` (paper Eq. 18-19),
+
+    y(k) = -a_1 y(k-1) - ... - a_ny y(k-ny) + b_{d+1} u(k-1-d) + ... + b_{d+nu} u(k-nu-d) + e(k),
+
+so the regression vector (Eq. 16) is ``[-y(k-1) .. -y(k-ny), u(k-1-d) .. u(k-nu-d)]`` and there
+is no constant term; the offset ``c`` of the absolute-variable model follows from the steady
+state by Eq. 10 (:class:`afrid.model.LocalARX` computes it). ``b`` is returned with its ``d``
+leading zeros (``nb = d + nu``), as everywhere in afrid.
+
+The parameters minimise the one-step prediction error (Eq. 15, 20) and are computed from a QR
+factorisation of the regressor matrix, never from the normal equations. The structure
+``(ny, nu, d)`` is chosen by the sum of squared residuals of the *free-run simulation* on
+validation data (Eq. 21-22), with the parsimony rule of :func:`choose_structure`. See
+``docs/identification.md`` for the formulation, the search and the candidates table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.linalg.lapack import dtrtrs
+from scipy.signal import lfilter, lfiltic
+
+from .errors import DataError, IdentificationError, SchemaError
+from .files import Table
+from .model import PATH_SIGNALS, PATHS, LocalARX
+
+__all__ = [
+    "DEFAULT_REL_TOL",
+    "COND_LIMIT",
+    "Experiment",
+    "ArxEstimate",
+    "SearchResult",
+    "FitResult",
+    "regressors",
+    "estimate_arx",
+    "simulate_free_run",
+    "predict_one_step",
+    "search_structure",
+    "choose_structure",
+    "experiment_from_table",
+    "fit_local_model",
+]
+
+#: relative SSR margin of the parsimony rule (see :func:`choose_structure`)
+DEFAULT_REL_TOL = 0.02
+#: largest admissible condition number of the column-scaled regressor matrix
+COND_LIMIT = 1e8
+
+#: steady-state keys of the ``experiments`` metadata for each path's input and output
+_STEADY_KEYS = {"air": ("tr_e", "ma_e"), "fuel": ("fp_e", "mf_e")}
+
+_CANDIDATE_COLUMNS = (
+    "rank", "ny", "nu", "d", "n_params", "ssr_sim", "ssr_pred", "fit_percent", "max_pole",
+    "stable", "cond", "identifiable", "chosen", "n_est", "n_val", "a", "b",
+)
+
+
+# --------------------------------------------------------------------------------------------
+# inputs
+# --------------------------------------------------------------------------------------------
+def _segments(u: Any, y: Any, what: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Normalise one record or a sequence of records to a list of ``(u, y)`` float arrays."""
+    many = isinstance(u, (list, tuple)) and len(u) > 0 and np.ndim(u[0]) == 1
+    us = list(u) if many else [u]
+    ys = list(y) if many else [y]
+    if len(us) != len(ys):
+        raise ValueError(
+            f"{what} needs as many output records as input records, got {len(us)} and {len(ys)}"
+        )
+    out = []
+    for i, (ui, yi) in enumerate(zip(us, ys, strict=True)):
+        ua = np.asarray(ui, dtype=float)
+        ya = np.asarray(yi, dtype=float)
+        if ua.ndim != 1 or ya.ndim != 1 or ua.size != ya.size:
+            raise ValueError(
+                f"{what} record {i}: u and y must be 1-D and of equal length, got shapes "
+                f"{ua.shape} and {ya.shape}"
+            )
+        for name, arr in (("u", ua), ("y", ya)):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise DataError(
+                    f"{what} record {i}: {name} has {int(bad.sum())} NaN or infinite value(s), "
+                    f"the first at sample {int(np.flatnonzero(bad)[0])}; fill or cut them first"
+                )
+        out.append((ua, ya))
+    return out
+
+
+def _span(value: int | tuple[int, int] | Sequence[int], name: str, minimum: int) -> range:
+    """An inclusive integer range from ``n`` or ``(lo, hi)``."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        lo = hi = int(value)
+    else:
+        try:
+            lo, hi = (int(v) for v in value)  # type: ignore[union-attr]
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{name} must be an int or a (low, high) pair, got {value!r}") from exc
+    if lo > hi:
+        raise ValueError(f"{name} must be a non-empty range (low <= high), got {lo}:{hi}")
+    if lo < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {lo}:{hi}")
+    return range(lo, hi + 1)
+
+
+def _check_excited(segs: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    u = np.concatenate([s[0] for s in segs])
+    y = np.concatenate([s[1] for s in segs])
+    for name, arr, hint in (
+        ("input", u, "the experiment was not excited: fit a record with the PRBS on this input"),
+        ("output", y, "the response was not recorded: check the measured output column"),
+    ):
+        scale = float(np.max(np.abs(arr))) if arr.size else 0.0
+        if arr.size == 0 or float(np.ptp(arr)) <= 1e-12 * max(scale, 1e-300):
+            raise IdentificationError(
+                f"the {name} is constant over the estimation data, so the regression is not "
+                f"identifiable; {hint}"
+            )
+
+
+def _lag_matrices(
+    segs: list[tuple[np.ndarray, np.ndarray]], n_y: int, n_u: int, start: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stacked ``-y(k-1..k-n_y)``, ``u(k-1..k-n_u)`` and ``y(k)`` for ``k >= start``."""
+    yl, ul, t = [], [], []
+    for u, y in segs:
+        n = y.size
+        if n <= start:
+            continue
+        yl.append(np.stack([-y[start - i : n - i] for i in range(1, n_y + 1)], axis=1))
+        ul.append(np.stack([u[start - j : n - j] for j in range(1, n_u + 1)], axis=1))
+        t.append(y[start:])
+    if not t:
+        return np.empty((0, n_y)), np.empty((0, n_u)), np.empty(0)
+    return np.concatenate(yl), np.concatenate(ul), np.concatenate(t)
+
+
+def regressors(
+    u: Any, y: Any, *, ny: int, nu: int, d: int, start: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Regressor matrix and target of the ARX least-squares problem.
+
+    Parameters
+    ----------
+    u, y : array_like or sequence of array_like
+        Input and output deviations of one record, or lists of several records (regressors
+        never reach across records).
+    ny, nu, d : int
+        Orders and delay.
+    start : int, optional
+        First sample used as a target in each record; default ``max(ny, d + nu)``, the first
+        one whose regressors exist.
+
+    Returns
+    -------
+    phi : ndarray, shape (n, ny + nu)
+        Rows ``[-y(k-1) .. -y(k-ny), u(k-1-d) .. u(k-nu-d)]``.
+    target : ndarray, shape (n,)
+        ``y(k)``.
+    """
+    segs = _segments(u, y, "regressors")
+    lag = max(ny, d + nu)
+    start = lag if start is None else int(start)
+    if start < lag:
+        raise ValueError(f"start must be >= max(ny, d + nu) = {lag}, got {start}")
+    yl, ul, t = _lag_matrices(segs, ny, d + nu, start)
+    return np.concatenate((yl, ul[:, d:]), axis=1), t
+
+
+# --------------------------------------------------------------------------------------------
+# estimation
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True)
+class ArxEstimate:
+    """A least-squares ARX estimate in deviation variables.
+
+    Attributes
+    ----------
+    a, b : ndarray
+        ``a_1..a_ny`` and ``b_1..b_{d+nu}`` (``d`` leading zeros).
+    d : int
+        Delay.
+    a_std, b_std : ndarray
+        Standard deviations from the LS covariance ``sigma^2 (R^T R)^-1`` (zero at the
+        delay positions of ``b``, which are fixed, not estimated).
+    sigma2 : float
+        Residual variance ``ssr / (n_est - n_params)``.
+    ssr : float
+        One-step sum of squared residuals on the estimation rows.
+    n_est : int
+        Number of regression rows.
+    cond : float
+        Condition number of the column-scaled regressor matrix.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    d: int
+    a_std: np.ndarray
+    b_std: np.ndarray
+    sigma2: float
+    ssr: float
+    n_est: int
+    cond: float
+
+    @property
+    def ny(self) -> int:
+        return int(self.a.size)
+
+    @property
+    def nu(self) -> int:
+        return int(self.b.size) - self.d
+
+    @property
+    def n_params(self) -> int:
+        return self.ny + self.nu
+
+    @property
+    def theta(self) -> np.ndarray:
+        """``[a_1..a_ny, b_{d+1}..b_{d+nu}]``, the estimated vector."""
+        return np.concatenate((self.a, self.b[self.d :]))
+
+    @property
+    def max_pole_modulus(self) -> float:
+        return float(np.max(np.abs(np.roots(np.concatenate(([1.0], self.a))))))
+
+
+_QR_BLOCK = 256
+
+
+def _r_factor(m: np.ndarray) -> np.ndarray:
+    """R of ``m = Q R`` by a tall-skinny QR: blocks of rows are factored and their R stacked.
+
+    The result equals ``numpy.linalg.qr(m, mode="r")`` up to the signs of its rows (the
+    same least-squares solutions). Every factorisation stays below the size at which
+    OpenBLAS starts threads: one threaded 6000 x 19 factorisation took 40-150 ms instead of
+    2 ms when other processes kept the cores busy, and its idle threads kept spinning.
+    """
+    block = max(_QR_BLOCK, 4 * m.shape[1])
+    while m.shape[0] > block:
+        m = np.concatenate(
+            [np.linalg.qr(m[i : i + block], mode="r") for i in range(0, m.shape[0], block)]
+        )
+    return np.linalg.qr(m, mode="r")
+
+
+def _scaled_cond(r: np.ndarray) -> float:
+    """2-norm condition number of ``r`` with unit-norm columns (invariant to signal units)."""
+    norms = np.sqrt(np.einsum("ij,ij->j", r, r))
+    if not np.all(norms > 0.0):
+        return math.inf
+    sv = np.linalg.svd(r / norms, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0.0 else math.inf
+
+
+def _from_r(r_aug: np.ndarray, ny: int, nu: int, d: int, n_rows: int) -> ArxEstimate:
+    """The estimate of the leading ``ny + nu`` columns of an augmented ``[phi | y]`` R factor."""
+    p = ny + nu
+    last = r_aug.shape[1] - 1
+    rp = r_aug[:p, :p]
+    tail = r_aug[p : last + 1, last]
+    ssr = float(tail @ tail)
+    theta = dtrtrs(rp, r_aug[:p, last])[0]
+    sigma2 = ssr / (n_rows - p)
+    # diag (R^T R)^-1 = squared row norms of R^-1, one column of R^-1 at a time (a matrix
+    # right-hand side goes to a threaded BLAS routine, not worth it for p <= 20)
+    rinv = np.column_stack([dtrtrs(rp, col)[0] for col in np.eye(p)])
+    std = np.sqrt(sigma2 * np.sum(rinv * rinv, axis=1))
+    return ArxEstimate(
+        a=theta[:ny].copy(),
+        b=np.concatenate((np.zeros(d), theta[ny:])),
+        d=d,
+        a_std=std[:ny].copy(),
+        b_std=np.concatenate((np.zeros(d), std[ny:])),
+        sigma2=sigma2,
+        ssr=ssr,
+        n_est=n_rows,
+        cond=_scaled_cond(rp),
+    )
+
+
+def _too_few(n_rows: int, p: int, lag: int, where: str) -> IdentificationError:
+    return IdentificationError(
+        f"too few estimation samples for the structure: {where} needs lags up to {lag} samples "
+        f"and {p} parameters, which leaves {n_rows} regression row(s) (at least {p + 1} "
+        "needed); give a longer record or smaller orders / delays"
+    )
+
+
+def estimate_arx(
+    u: Any, y: Any, *, ny: int, nu: int, d: int, start: int | None = None
+) -> ArxEstimate:
+    """Least-squares ARX estimate of a fixed structure (QR of ``[phi | y]``).
+
+    Parameters
+    ----------
+    u, y : array_like or sequence of array_like
+        Input and output deviations (one record or several).
+    ny, nu, d : int
+        Orders (``>= 1``) and delay (``>= 0``).
+    start : int, optional
+        First target sample of each record; default ``max(ny, d + nu)`` (every sample whose
+        regressors exist).
+
+    Returns
+    -------
+    ArxEstimate
+
+    Raises
+    ------
+    IdentificationError
+        Constant input or output, fewer rows than parameters + 1, or a regressor matrix whose
+        scaled condition number exceeds :data:`COND_LIMIT`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.signal import lfilter
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.standard_normal(2000)
+    >>> y = lfilter([0, 0, 0.5], [1, -0.8], u) + 0.01 * rng.standard_normal(2000)
+    >>> est = estimate_arx(u, y, ny=1, nu=1, d=1)
+    >>> np.round(est.a, 2), np.round(est.b, 2)
+    (array([-0.8]), array([0. , 0.5]))
+    """
+    for name, value in (("ny", ny), ("nu", nu), ("d", d)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise TypeError(f"{name} must be an int, got {value!r}; search_structure takes ranges")
+    ny, nu, d = _span(ny, "ny", 1)[0], _span(nu, "nu", 1)[0], _span(d, "d", 0)[0]
+    segs = _segments(u, y, "estimation data")
+    _check_excited(segs)
+    lag = max(ny, d + nu)
+    start = lag if start is None else int(start)
+    if start < lag:
+        raise ValueError(f"start must be >= max(ny, d + nu) = {lag}, got {start}")
+    yl, ul, t = _lag_matrices(segs, ny, d + nu, start)
+    p = ny + nu
+    if t.size <= p:
+        raise _too_few(t.size, p, lag, f"ny={ny}, nu={nu}, d={d}")
+    m = np.concatenate((yl, ul[:, d:], t[:, None]), axis=1)
+    r_aug = _r_factor(m)
+    cond = _scaled_cond(r_aug[:p, :p])
+    if not cond <= COND_LIMIT:
+        raise IdentificationError(
+            f"the regression ny={ny}, nu={nu}, d={d} is not identifiable: the scaled condition "
+            f"number of the regressor matrix is {cond:.3g} (limit {COND_LIMIT:.0e}); the input "
+            "does not excite this many parameters: use a richer excitation or smaller orders"
+        )
+    return _from_r(r_aug, ny, nu, d, t.size)
+
+
+# --------------------------------------------------------------------------------------------
+# simulation
+# --------------------------------------------------------------------------------------------
+def _check_sim_args(
+    a: Any, b: Any, u: Any, y: Any, start: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    a = np.asarray(a, dtype=float).reshape(-1)
+    b = np.asarray(b, dtype=float).reshape(-1)
+    u = np.asarray(u, dtype=float).reshape(-1)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    if u.size != y.size:
+        raise ValueError(f"u and y must have equal length, got {u.size} and {y.size}")
+    lag = max(a.size, b.size)
+    start = lag if start is None else int(start)
+    if start < lag or start > u.size:
+        raise ValueError(
+            f"start must be between max(ny, nb) = {lag} and len(u) = {u.size}, got {start}"
+        )
+    return a, b, u, y, start
+
+
+def _free_run(a: np.ndarray, b: np.ndarray, u: np.ndarray, y: np.ndarray, start: int):
+    num = np.concatenate(([0.0], b))
+    den = np.concatenate(([1.0], a))
+    zi = lfiltic(num, den, y[start - 1 :: -1][: a.size], u[start - 1 :: -1][: b.size])
+    return lfilter(num, den, u[start:], zi=zi)[0]
+
+
+def simulate_free_run(
+    a: Any, b: Any, u: Any, y: Any, *, start: int | None = None
+) -> np.ndarray:
+    """Free-run simulation of an ARX model from measured initial conditions.
+
+    ``ys(k) = y(k)`` for ``k < start`` (the measured initial conditions) and, for
+    ``k >= start``, ``ys(k) = -sum_i a_i ys(k-i) + sum_j b_j u(k-j)``: the model output feeds
+    back, the measured output is never used again. Computed with :func:`scipy.signal.lfilter`,
+    its state set by :func:`scipy.signal.lfiltic` from the initial conditions.
+
+    Parameters
+    ----------
+    a, b : array_like
+        ``a_1..a_ny`` and ``b_1..b_nb`` (with the delay zeros).
+    u, y : array_like
+        Input and measured output (deviations), equal length.
+    start : int, optional
+        Number of measured samples used as initial conditions; default ``max(ny, nb)``.
+
+    Returns
+    -------
+    ndarray
+        The simulated output, same length as ``u``.
+
+    Examples
+    --------
+    >>> simulate_free_run([-0.5], [0.0, 1.0], [1.0, 1.0, 1.0, 1.0], [2.0, 0.0, 0.0, 0.0])
+    array([2. , 0. , 1. , 1.5])
+    """
+    a, b, u, y, start = _check_sim_args(a, b, u, y, start)
+    out = y.copy()
+    out[start:] = _free_run(a, b, u, y, start)
+    return out
+
+
+def predict_one_step(
+    a: Any, b: Any, u: Any, y: Any, *, start: int | None = None
+) -> np.ndarray:
+    """One-step-ahead prediction ``-sum_i a_i y(k-i) + sum_j b_j u(k-j)`` from measured data.
+
+    Samples before ``start`` (default ``max(ny, nb)``) are returned as measured.
+    """
+    a, b, u, y, start = _check_sim_args(a, b, u, y, start)
+    out = y.copy()
+    num_y = np.concatenate(([0.0], -a))
+    pred = lfilter(num_y, [1.0], y) + lfilter(np.concatenate(([0.0], b)), [1.0], u)
+    out[start:] = pred[start:]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# structure search
+# --------------------------------------------------------------------------------------------
+def choose_structure(candidates: pd.DataFrame, *, rel_tol: float = DEFAULT_REL_TOL) -> int:
+    """The parsimony rule: which candidate a search picks.
+
+    Among the candidates that are identifiable, stable (largest pole modulus < 1) and have a
+    finite free-run SSR, let ``s*`` be the smallest ``ssr_sim``. Every candidate with
+    ``ssr_sim <= (1 + rel_tol) s*`` is *admissible*; the rule picks the admissible one with
+    the fewest parameters ``ny + nu`` and, among those, the smallest ``ssr_sim``. A larger
+    structure is therefore chosen only where it lowers the validation SSR by more than
+    ``rel_tol`` relative to every smaller one. ``rel_tol = 0`` is the plain smallest-SSR
+    choice of paper Eq. 21-22.
+
+    Parameters
+    ----------
+    candidates : DataFrame
+        Columns ``n_params``, ``ssr_sim``, ``stable`` and optionally ``identifiable``.
+    rel_tol : float
+        Relative SSR margin, ``>= 0`` (default :data:`DEFAULT_REL_TOL`).
+
+    Returns
+    -------
+    int
+        The index label of the chosen row.
+
+    Raises
+    ------
+    IdentificationError
+        No candidate is stable and identifiable.
+    """
+    if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol >= 0):
+        raise ValueError(f"rel_tol must be a finite number >= 0, got {rel_tol!r}")
+    ok = candidates["stable"].to_numpy(dtype=bool) & np.isfinite(
+        candidates["ssr_sim"].to_numpy(dtype=float)
+    )
+    if "identifiable" in candidates:
+        ok &= candidates["identifiable"].to_numpy(dtype=bool)
+    if not ok.any():
+        raise IdentificationError(
+            f"none of the {len(candidates)} candidate structures is stable and identifiable; "
+            "check the data (drift, saturation) or widen the order and delay ranges"
+        )
+    pool = candidates[ok]
+    best = float(pool["ssr_sim"].min())
+    admissible = pool[pool["ssr_sim"] <= (1.0 + rel_tol) * best]
+    order = np.lexsort((admissible["ssr_sim"].to_numpy(), admissible["n_params"].to_numpy()))
+    return admissible.index[order[0]]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchResult:
+    """Outcome of :func:`search_structure`.
+
+    Attributes
+    ----------
+    chosen : ArxEstimate
+        The estimate of the chosen structure.
+    figures : dict
+        Its validation figures: ``ssr_sim``, ``ssr_pred``, ``fit_percent``, ``n_val``.
+    candidates : DataFrame
+        One row per candidate, sorted by ``ssr_sim`` (see ``docs/identification.md``).
+    """
+
+    chosen: ArxEstimate
+    figures: Mapping[str, Any]
+    candidates: pd.DataFrame
+
+
+def _sim_figures(
+    a: np.ndarray, b: np.ndarray, val: list[tuple[np.ndarray, np.ndarray]], start: int,
+    yv_ss: float,
+) -> tuple[float, float]:
+    """Free-run SSR and fit percent on the validation records."""
+    with np.errstate(all="ignore"):  # unstable candidates may overflow; reported as inf
+        ssr = 0.0
+        for u, y in val:
+            if y.size > start:
+                e = y[start:] - _free_run(a, b, u, y, start)
+                ssr += float(e @ e)
+    if not math.isfinite(ssr):
+        return math.inf, -math.inf
+    fit = 100.0 * (1.0 - math.sqrt(ssr) / math.sqrt(yv_ss)) if yv_ss > 0 else math.nan
+    return ssr, fit
+
+
+def _max_pole_moduli(a_list: list[np.ndarray]) -> np.ndarray:
+    """Largest pole modulus of every ``A(z)``, one batched eigenvalue call per order."""
+    out = np.empty(len(a_list))
+    by_order: dict[int, list[int]] = {}
+    for i, a in enumerate(a_list):
+        by_order.setdefault(a.size, []).append(i)
+    for n, idx in by_order.items():
+        comp = np.zeros((len(idx), n, n))
+        comp[:, 0, :] = -np.stack([a_list[i] for i in idx])
+        if n > 1:
+            comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+        out[idx] = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
+    return out
+
+
+def search_structure(
+    u_est: Any,
+    y_est: Any,
+    u_val: Any,
+    y_val: Any,
+    *,
+    ny: int | tuple[int, int] = (1, 5),
+    nu: int | tuple[int, int] = (1, 4),
+    d: int | tuple[int, int] = (0, 8),
+    rel_tol: float = DEFAULT_REL_TOL,
+) -> SearchResult:
+    """Fit every structure in the ranges, simulate each free-run on validation data, choose.
+
+    Every candidate ``(ny, nu, d)`` in the (inclusive) ranges is estimated by least squares on
+    the estimation records and simulated free-run on the validation records, started from the
+    measured initial conditions. All candidates use the same samples: regression targets
+    ``k >= L`` of each estimation record and scored validation samples ``k >= L`` of each
+    validation record (the first ``L`` being the initial conditions), where
+    ``L = max(ny_max, d_max + nu_max)`` is the longest lag of the search, so their SSRs are
+    comparable. With single values (a fixed structure), ``L`` is that structure's lag and every
+    sample whose regressors exist is used. The structure is chosen by
+    :func:`choose_structure`.
+
+    Cost: one QR of every lag at once, ``[-y(k-1..k-ny_max), u(k-1..k-d_max-nu_max), y(k)]
+    = Q R``. Since ``||y - phi_S theta|| = ||r_y - R_S theta||`` for any column subset ``S``,
+    each ``(ny, d)`` pair then needs only a QR of a few columns of ``R`` (``[y lags 1..ny,
+    u lags d+1..d+nu_max, y]``, a 19 x 10 matrix for the default ranges), and its ``nu``
+    candidates are leading-column prefixes of that factor, solved by back-substitution. The
+    one-step validation SSR comes from the same identity with the R of the validation lags;
+    the free runs use :func:`scipy.signal.lfilter`. The default search (180 candidates, 6,000
+    + 2,000 samples) takes about 35 ms (``benchmarks/bench_fit.py``).
+
+    Parameters
+    ----------
+    u_est, y_est, u_val, y_val : array_like or sequence of array_like
+        Input and output deviations of the estimation and validation records.
+    ny, nu, d : int or (int, int)
+        Inclusive ranges (or fixed values) of the orders (``>= 1``) and the delay (``>= 0``).
+    rel_tol : float
+        Margin of the parsimony rule.
+
+    Returns
+    -------
+    SearchResult
+
+    Raises
+    ------
+    IdentificationError
+        Constant input or output, records too short for the longest lag, or no stable and
+        identifiable candidate.
+    DataError
+        NaN or infinite values in the records.
+    """
+    ny_r, nu_r, d_r = _span(ny, "ny", 1), _span(nu, "nu", 1), _span(d, "d", 0)
+    est = _segments(u_est, y_est, "estimation data")
+    val = _segments(u_val, y_val, "validation data")
+    _check_excited(est)
+    nu_max = nu_r[-1]
+    lag = max(ny_r[-1], d_r[-1] + nu_max)
+    p_max = ny_r[-1] + nu_max
+    largest = f"the largest structure (ny={ny_r[-1]}, nu={nu_max}, d={d_r[-1]})"
+    yl, ul, t = _lag_matrices(est, ny_r[-1], d_r[-1] + nu_max, lag)
+    if t.size <= p_max:
+        raise _too_few(t.size, p_max, lag, largest)
+    ylv, ulv, tv = _lag_matrices(val, ny_r[-1], d_r[-1] + nu_max, lag)
+    if tv.size == 0:
+        longest = max((s[1].size for s in val), default=0)
+        raise IdentificationError(
+            f"too few validation samples: {largest} takes {lag} samples of initial conditions, "
+            f"the longest validation record has {longest}; give longer validation data or "
+            "smaller orders / delays"
+        )
+    tv_ss = float(np.sum((tv - tv.mean()) ** 2))
+    # the same identity gives every candidate's one-step validation SSR from a small R
+    rv_full = _r_factor(np.concatenate((ylv, ulv, tv[:, None]), axis=1))
+
+    rows: dict[str, list[Any]] = {c: [] for c in _CANDIDATE_COLUMNS if c not in ("rank",)}
+    # One QR of every lag at once: ||y - phi_S theta|| = ||r_y - R_S theta|| for any column
+    # subset S, so each (ny, d) group is then a QR of a small slice of R, not of the data.
+    n_ylag = ny_r[-1]
+    r_full = _r_factor(np.concatenate((yl, ul, t[:, None]), axis=1))
+    last_full = r_full.shape[1] - 1
+    r_factors: dict[tuple[int, int], np.ndarray] = {}
+    a_list: list[np.ndarray] = []
+    for ny_ in ny_r:
+        for d_ in d_r:
+            cols = ny_ + nu_max
+            pick_cols = np.r_[0:ny_, n_ylag + d_ : n_ylag + d_ + nu_max, last_full]
+            r_aug = np.linalg.qr(r_full[:, pick_cols], mode="r")
+            r_factors[(ny_, d_)] = r_aug
+            rv = rv_full[:, pick_cols]
+            for nu_ in nu_r:
+                p = ny_ + nu_
+                cond = _scaled_cond(r_aug[:p, :p])
+                ident = cond <= COND_LIMIT
+                if ident:
+                    # LAPACK's triangular solve directly: the scipy wrapper costs more than
+                    # the 9 x 9 solve itself, 180 times per search
+                    theta = dtrtrs(r_aug[:p, :p], r_aug[:p, cols])[0]
+                    a = theta[:ny_]
+                    b = np.concatenate((np.zeros(d_), theta[ny_:]))
+                    res = rv[:, -1] - rv[:, :p] @ theta
+                    ssr_pred = float(res @ res)
+                    ssr_sim, fit = _sim_figures(a, b, val, lag, tv_ss)
+                else:
+                    a = np.full(ny_, np.nan)
+                    b = np.concatenate((np.zeros(d_), np.full(nu_, np.nan)))
+                    ssr_sim = ssr_pred = fit = math.nan
+                a_list.append(a)
+                for key, value in (
+                    ("ny", ny_), ("nu", nu_), ("d", d_), ("n_params", p), ("ssr_sim", ssr_sim),
+                    ("ssr_pred", ssr_pred), ("fit_percent", fit), ("cond", cond),
+                    ("identifiable", ident), ("n_est", t.size), ("n_val", tv.size),
+                    ("a", a.tolist()), ("b", b.tolist()),
+                ):
+                    rows[key].append(value)
+    finite = [np.nan_to_num(a) for a in a_list]
+    poles = _max_pole_moduli(finite)
+    ident_arr = np.asarray(rows["identifiable"], dtype=bool)
+    rows["max_pole"] = np.where(ident_arr, poles, np.nan).tolist()
+    rows["stable"] = (ident_arr & (poles < 1.0)).tolist()
+    rows["chosen"] = [False] * len(a_list)
+    table = pd.DataFrame(rows)
+    pick = choose_structure(table, rel_tol=rel_tol)
+    table.loc[pick, "chosen"] = True
+    table = table.sort_values(["ssr_sim", "n_params"], kind="stable", na_position="last")
+    table.insert(0, "rank", np.arange(1, len(table) + 1))
+    table = table.reset_index(drop=True)[list(_CANDIDATE_COLUMNS)]
+    for col in ("rank", "ny", "nu", "d", "n_params", "n_est", "n_val"):
+        table[col] = table[col].astype("int64")
+
+    row = table[table["chosen"]].iloc[0]
+    ny_c, nu_c, d_c = int(row["ny"]), int(row["nu"]), int(row["d"])
+    chosen = _from_r(r_factors[(ny_c, d_c)], ny_c, nu_c, d_c, t.size)
+    figures = {
+        "ssr_sim": float(row["ssr_sim"]), "ssr_pred": float(row["ssr_pred"]),
+        "fit_percent": float(row["fit_percent"]), "n_val": int(tv.size),
+    }
+    return SearchResult(chosen=chosen, figures=figures, candidates=table)
+
+
+# --------------------------------------------------------------------------------------------
+# experiments and the whole fit
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True)
+class Experiment:
+    """One preprocessed experiment of one path at one operating point.
+
+    ``u`` and ``y`` are the absolute input and output (air: ``tr`` and ``ma``; fuel: ``fp`` and
+    ``mf``); ``u_e``, ``y_e`` their steady state; ``ne_e``, ``tr_e`` the operating point.
+    """
+
+    op: str
+    path: str
+    u: np.ndarray
+    y: np.ndarray
+    u_e: float
+    y_e: float
+    ne_e: float
+    tr_e: float
+    sample_time: float
+    source: str = "<memory>"
+    steady: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.path not in PATHS:
+            raise ValueError(f"path must be 'air' or 'fuel', got {self.path!r}")
+        u = np.array(self.u, dtype=float).reshape(-1)
+        y = np.array(self.y, dtype=float).reshape(-1)
+        if u.size != y.size:
+            raise ValueError(f"u and y must have equal length, got {u.size} and {y.size}")
+        u.setflags(write=False)
+        y.setflags(write=False)
+        object.__setattr__(self, "u", u)
+        object.__setattr__(self, "y", y)
+        object.__setattr__(self, "steady", dict(self.steady))
+
+    @property
+    def du(self) -> np.ndarray:
+        return self.u - self.u_e
+
+    @property
+    def dy(self) -> np.ndarray:
+        return self.y - self.y_e
+
+
+def _as_float(value: Any, where: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise SchemaError(f"{where} must be a number, got {value!r}") from exc
+    if not math.isfinite(out):
+        raise SchemaError(f"{where} must be finite, got {value!r}")
+    return out
+
+
+def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
+    """The experiment ``op``/``path`` of a preprocessed signal table.
+
+    A table with string columns ``op`` and ``path`` may stack several experiments; the rows of
+    the requested one are taken. A table without them is one experiment, named by its
+    ``experiments`` metadata. The steady state comes from ``experiments["OP/path"]``.
+
+    Raises
+    ------
+    SchemaError
+        The experiment, its steady state, ``sample_time`` or a column is missing.
+    DataError
+        NaN in the used columns, or a time axis that is not strictly increasing and uniform.
+    """
+    if path not in PATHS:
+        raise ValueError(f"path must be 'air' or 'fuel', got {path!r}")
+    src = table.source
+    key = f"{op}/{path}"
+    frame = table.frame
+    experiments = table.meta.get("experiments")
+    if not isinstance(experiments, Mapping):
+        raise SchemaError(
+            f"{src}: has no 'experiments' metadata with the steady state; is it the output of "
+            "'afrid preprocess'?"
+        )
+    if "op" in frame.columns and "path" in frame.columns:
+        mask = (frame["op"].astype(str) == op) & (frame["path"].astype(str) == path)
+        if not mask.any():
+            held = sorted({f"{o}/{p}" for o, p in zip(frame["op"], frame["path"], strict=True)})
+            raise SchemaError(
+                f"{src}: holds no {key} experiment (it holds {', '.join(held) or 'none'}); "
+                "pick another --op / --path or another file"
+            )
+        frame = frame[mask]
+    elif key not in experiments:
+        raise SchemaError(
+            f"{src}: holds no {key} experiment (its metadata describes "
+            f"{', '.join(map(str, experiments)) or 'none'}); pick another --op / --path or "
+            "another file"
+        )
+    steady = experiments.get(key)
+    if not isinstance(steady, Mapping):
+        raise SchemaError(f"{src}: the 'experiments' metadata has no steady state for {key}")
+    u_key, y_key = _STEADY_KEYS[path]
+    values = {}
+    for k in ("ne_e", "tr_e", u_key, y_key):
+        if k not in steady:
+            raise SchemaError(f"{src}: the steady state of {key} lacks {k!r}")
+        values[k] = _as_float(steady[k], f"{src}: experiments[{key!r}][{k!r}]")
+    u_col, y_col = PATH_SIGNALS[path]
+    for col in ("time", u_col, y_col):
+        if col not in frame.columns:
+            have = ", ".join(map(str, frame.columns))
+            raise SchemaError(f"{src}: column {col!r} is missing (columns: {have})")
+        if not pd.api.types.is_numeric_dtype(frame[col].dtype):
+            raise SchemaError(f"{src}: column {col!r} must be numeric, got {frame[col].dtype}")
+        arr = frame[col].to_numpy(dtype=float)
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise DataError(
+                f"{src}: column {col!r} of {key} has {int(bad.sum())} NaN or infinite "
+                f"value(s), the first at row {row} of the experiment; fill or cut them first"
+            )
+    time = frame["time"].to_numpy(dtype=float)
+    if time.size < 2:
+        raise DataError(f"{src}: {key} has {time.size} sample(s); a fit needs a record")
+    step = np.diff(time)
+    ts_meta = table.meta.get("sample_time")
+    ts = float(np.median(step)) if ts_meta is None else _as_float(
+        ts_meta, f"{src}: metadata 'sample_time'"
+    )
+    if ts <= 0 or not np.all(np.abs(step - ts) <= 1e-6 * ts + 1e-9):
+        raise DataError(
+            f"{src}: the time axis of {key} is not strictly increasing with the uniform step "
+            f"{ts:g} s; preprocess the log with 'afrid preprocess'"
+        )
+    return Experiment(
+        op=op, path=path, u=frame[u_col].to_numpy(dtype=float),
+        y=frame[y_col].to_numpy(dtype=float), u_e=values[u_key], y_e=values[y_key],
+        ne_e=values["ne_e"], tr_e=values["tr_e"], sample_time=ts, source=src, steady=steady,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitResult:
+    """The identified local model and the table of every candidate structure."""
+
+    model: LocalARX
+    candidates: pd.DataFrame
+    figures: Mapping[str, Any]
+
+
+def fit_local_model(
+    data: Sequence[Experiment],
+    *,
+    val: Sequence[Experiment] | None = None,
+    val_fraction: float = 0.3,
+    ny: int | tuple[int, int] = (1, 5),
+    nu: int | tuple[int, int] = (1, 4),
+    d: int | tuple[int, int] = (0, 8),
+    rel_tol: float = DEFAULT_REL_TOL,
+) -> FitResult:
+    """Identify the local ARX model of one path at one operating point.
+
+    Deviation variables are taken from each experiment's own steady state. With ``val``
+    (separate validation experiments) every sample of ``data`` is estimation data; without it,
+    the last ``val_fraction`` of each experiment is validation data and the part before it
+    estimation data. The model's ``u_e``, ``y_e``, ``ne_e``, ``tr_e`` are the means over
+    ``data`` (one experiment: its values); its offset is Eq. 10.
+
+    Parameters
+    ----------
+    data : sequence of Experiment
+        Estimation experiments, all of one operating point and path.
+    val : sequence of Experiment, optional
+        Validation experiments of the same operating point and path.
+    val_fraction : float
+        Share of each record used for validation when ``val`` is not given, in (0, 1).
+    ny, nu, d, rel_tol
+        As :func:`search_structure`.
+
+    Returns
+    -------
+    FitResult
+        ``model`` (quality: ``ssr_sim``, ``fit_percent``, ``n_est``, ``n_val``, ``a_std``,
+        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``), ``candidates``, ``figures``.
+
+    Raises
+    ------
+    IdentificationError
+        Experiments of different operating points, paths or sample times; see also
+        :func:`search_structure`.
+    """
+    data = list(data)
+    if not data:
+        raise ValueError("data must hold at least one experiment")
+    first = data[0]
+    val_list = list(val) if val is not None else []
+    roles = [("estimation", e) for e in data[1:]] + [("validation", e) for e in val_list]
+    for role, e in roles:
+        if (e.op, e.path) != (first.op, first.path):
+            raise IdentificationError(
+                f"{e.source}: the {role} experiment is {e.op}/{e.path}, the model is "
+                f"{first.op}/{first.path}; give experiments of one operating point and path"
+            )
+        if not math.isclose(e.sample_time, first.sample_time, rel_tol=1e-9):
+            raise IdentificationError(
+                f"{e.source}: sample time {e.sample_time:g} s differs from {first.source} "
+                f"({first.sample_time:g} s); preprocess every record to one sample time"
+            )
+    if val is None:
+        if not 0.0 < float(val_fraction) < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction!r}")
+        est_u, est_y, val_u, val_y = [], [], [], []
+        for e in data:
+            n_val = int(round(val_fraction * e.u.size))
+            cut = e.u.size - n_val
+            est_u.append(e.du[:cut])
+            est_y.append(e.dy[:cut])
+            val_u.append(e.du[cut:])
+            val_y.append(e.dy[cut:])
+    else:
+        if not val_list:
+            raise ValueError("val must hold at least one experiment when given")
+        est_u, est_y = [e.du for e in data], [e.dy for e in data]
+        val_u, val_y = [e.du for e in val_list], [e.dy for e in val_list]
+    try:
+        result = search_structure(
+            est_u, est_y, val_u, val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol
+        )
+    except (IdentificationError, DataError) as exc:
+        u_col, y_col = PATH_SIGNALS[first.path]
+        names = ", ".join(dict.fromkeys(e.source for e in data + val_list))
+        raise type(exc)(
+            f"{names} ({first.op}/{first.path}, input {u_col!r}, output {y_col!r}): {exc}"
+        ) from exc
+    est = result.chosen
+    quality = {
+        "ssr_sim": result.figures["ssr_sim"],
+        "fit_percent": result.figures["fit_percent"],
+        "n_est": est.n_est,
+        "n_val": result.figures["n_val"],
+        "a_std": est.a_std.tolist(),
+        "b_std": est.b_std.tolist(),
+        "cond": est.cond,
+        "ssr_pred": result.figures["ssr_pred"],
+        "sigma2": est.sigma2,
+    }
+    model = LocalARX(
+        a=est.a, b=est.b, d=est.d,
+        u_e=float(np.mean([e.u_e for e in data])), y_e=float(np.mean([e.y_e for e in data])),
+        ne_e=float(np.mean([e.ne_e for e in data])), tr_e=float(np.mean([e.tr_e for e in data])),
+        op=first.op, path=first.path, sample_time=first.sample_time, quality=quality,
+    )
+    return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures))

@@ -1,0 +1,89 @@
+"""``afrid assemble``: the network model file from local models."""
+
+from __future__ import annotations
+
+import click
+
+from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+
+
+def _parse_sigma(specs: tuple[str, ...]) -> dict[tuple[str, str], dict[str, float]]:
+    out = {}
+    for spec in specs:
+        try:
+            target, values = spec.split("=", 1)
+            path, op = target.split(":", 1)
+            ne, above, below = (float(x) for x in values.split(","))
+        except ValueError:
+            raise click.BadParameter(
+                f"must be PATH:OP=SIGMA_NE,SIGMA_TR_ABOVE,SIGMA_TR_BELOW (inf allowed), got "
+                f"{spec!r}", param_hint="--sigma") from None
+        out[(path.strip(), op.strip().upper())] = {
+            "sigma_ne": ne, "sigma_tr_above": above, "sigma_tr_below": below}
+    return out
+
+
+@click.command("assemble")
+@click.argument("local_paths", metavar="LOCAL...", nargs=-1, required=True)
+@click.option("--sigma-ne", type=float, default=260.0, show_default=True,
+              help="Speed width of every validity function [1/min].")
+@click.option("--sigma-tr", type=float, default=0.4, show_default=True,
+              help="Throttle width of the air path (and of the fuel path when several fuel "
+                   "models share a speed) [%].")
+@click.option("--fuel-sigma-tr", type=float, default=None,
+              help="Throttle width of the fuel path [default: inf (Table IV) when the fuel "
+                   "models sit at distinct speeds, else --sigma-tr].")
+@click.option("--delta", type=click.IntRange(min=0), default=5, show_default=True,
+              help="Throttle delay of the operating point [samples].")
+@click.option("--fuel-ops", default=None, metavar="OPS",
+              help="Keep only these fuel-path models, e.g. OP1,OP4,OP9 [default: all given].")
+@click.option("--extrapolate", type=click.Choice(["edges", "none"]), default="edges",
+              show_default=True,
+              help="edges: infinite outward throttle width at the lowest / highest throttle "
+                   "model of each speed (Table IV).")
+@click.option("--offsets", type=click.Choice(["global", "local"]), default="global",
+              show_default=True,
+              help="global: offsets that put the network's steady state at every centre on "
+                   "the measured one; local: each model's Eq. 10 offset (the paper).")
+@click.option("--sigma", "sigmas", multiple=True, metavar="PATH:OP=NE,ABOVE,BELOW",
+              help="Explicit widths for one model (repeatable), e.g. air:OP5=260,0.5,0.3.")
+@output_option()
+@handle_errors
+def command(local_paths, sigma_ne, sigma_tr, fuel_sigma_tr, delta, fuel_ops, extrapolate,
+            offsets, sigmas, output) -> None:
+    """Build the network from the local models of one or both paths.
+
+    \b
+    Example:
+      afrid assemble models/*.parquet --fuel-ops OP1,OP4,OP9 -o net.parquet
+      afrid assemble models/*-air.parquet --offsets local -o air-paper-offsets.parquet
+    """
+    refuse_terminal_stdout(output)
+    from ..assemble import assemble_network
+    from ..errors import ModelError
+    from ..modelfiles import read_local_models, write_network
+
+    overrides = _parse_sigma(sigmas)
+    models, origin = [], {}
+    for path in local_paths:
+        for m in read_local_models(path):
+            key = (m.path, m.op)
+            if key in origin:
+                raise ModelError(
+                    f"{path}: a {m.path}-path model of {m.op} is already in {origin[key]}; "
+                    "give each point once"
+                )
+            origin[key] = path
+            models.append(m)
+    ops = None if fuel_ops is None else [s.strip().upper() for s in fuel_ops.split(",")
+                                         if s.strip()]
+    net = assemble_network(
+        models, sigma_ne=sigma_ne, sigma_tr=sigma_tr, fuel_sigma_tr=fuel_sigma_tr,
+        delta=delta, fuel_ops=ops, extrapolate=extrapolate, offsets=offsets,
+        overrides=overrides,
+    )
+    write_network(net, output, offsets=offsets, extrapolate=extrapolate,
+                  sources=list(local_paths))
+    for p in net.paths():
+        info(f"{p.path}: {len(p.models)} models ({', '.join(p.ops)}), offsets {offsets}")
+    info(f"network -> {output}")

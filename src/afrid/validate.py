@@ -1,0 +1,147 @@
+"""Global validation (paper Section III): simulated against measured lambda per experiment.
+
+Each experiment of a preprocessed table is simulated with its measured inputs through the
+network path it excites; the other path is held at the experiment's steady mass (the paper's
+single-path experiments). Metrics compare measured and simulated lambda.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .errors import DataError, SchemaError
+from .files import Table, require_columns
+from .model import Network
+from .signals import experiments, time_step
+from .simulate import simulate
+
+__all__ = ["metrics", "ExperimentResult", "validate_table", "metrics_frame", "format_metrics",
+           "METRIC_COLUMNS"]
+
+METRIC_COLUMNS = ("op", "path", "n", "rmse", "fit_percent", "max_abs_error", "bias")
+
+
+def metrics(measured: np.ndarray, simulated: np.ndarray) -> dict[str, float]:
+    """rmse, fit (100 (1 - ||y - ys|| / ||y - mean y||)), max |error|, bias (mean ys - y)."""
+    y = np.asarray(measured, dtype=float)
+    ys = np.asarray(simulated, dtype=float)
+    err = ys - y
+    spread = np.linalg.norm(y - y.mean())
+    return {
+        "n": int(y.size),
+        "rmse": float(np.sqrt(np.mean(err**2))),
+        "fit_percent": float(100.0 * (1.0 - np.linalg.norm(err) / spread)) if spread > 0
+        else float("nan"),
+        "max_abs_error": float(np.max(np.abs(err))),
+        "bias": float(np.mean(err)),
+    }
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """One experiment's validation: its key, the time series and the metrics."""
+
+    op: str
+    path: str
+    frame: pd.DataFrame  # time, lambda, lambda_s and the simulated mass
+    metrics: dict[str, Any]
+    in_network: bool  # the network has a local model at this operating point
+
+    @property
+    def key(self) -> str:
+        return f"{self.op}/{self.path}"
+
+
+def _steady(table: Table, key: str) -> dict[str, float]:
+    exps = table.meta.get("experiments") or {}
+    if key not in exps:
+        have = ", ".join(exps) or "none"
+        raise SchemaError(
+            f"{table.source}: the metadata has no steady state for {key} (experiments: {have});"
+            " validate preprocessed tables (afrid preprocess)"
+        )
+    return exps[key]
+
+
+def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
+    """Validate every experiment of a preprocessed table against the network.
+
+    Raises
+    ------
+    SchemaError
+        Missing columns, no ``op`` / ``path``, no steady state in the metadata.
+    DataError
+        NaN, non-uniform time, a time step other than the model's.
+    """
+    require_columns(table, ("time", "ne", "tr", "fp", "lambda"), finite=True)
+    frame = table.frame
+    results = []
+    for key, part in experiments(frame):
+        if key is None:
+            op, path = table.meta.get("op"), table.meta.get("path")
+            exps = table.meta.get("experiments") or {}
+            if (op is None or path is None) and len(exps) == 1:
+                op, path = next(iter(exps)).split("/")
+            if op is None or path is None:
+                raise SchemaError(
+                    f"{table.source}: no 'op' / 'path' columns and no single experiment in the "
+                    "metadata; which operating point and path is this?"
+                )
+            key = f"{op}/{path}"
+        op, path = key.split("/")
+        where = f"{table.source} ({key})"
+        if path not in ("air", "fuel"):
+            raise SchemaError(f"{where}: path must be 'air' or 'fuel', got {path!r}")
+        step = time_step(part["time"].to_numpy(), where)
+        if not np.isclose(step, network.sample_time, rtol=1e-6):
+            raise DataError(
+                f"{where}: time step {step:.6g} s differs from the model's sample time "
+                f"{network.sample_time:.6g} s"
+            )
+        ss = _steady(table, key)
+        ne, tr, fp = (part[c].to_numpy(dtype=float) for c in ("ne", "tr", "fp"))
+        pnet = network.path(path)
+        # the other path is held at the experiment's steady mass, as in the paper
+        if path == "air":
+            sim = simulate(_one_path(network, "air"), ne, tr, fp, mf_fixed=float(ss["mf_e"]))
+            mass = sim.ma_s
+        else:
+            sim = simulate(_one_path(network, "fuel"), ne, tr, fp, ma_fixed=float(ss["ma_e"]))
+            mass = sim.mf_s
+        lam = part["lambda"].to_numpy(dtype=float)
+        m = metrics(lam, sim.lambda_s)
+        out = pd.DataFrame({"time": part["time"].to_numpy(), "lambda": lam,
+                            "lambda_s": sim.lambda_s, "mass_s": mass})
+        results.append(ExperimentResult(op=op, path=path, frame=out, metrics=m,
+                                        in_network=op in pnet.ops))
+    return results
+
+
+def _one_path(network: Network, path: str) -> Network:
+    from dataclasses import replace
+
+    return replace(network, air=network.air if path == "air" else None,
+                   fuel=network.fuel if path == "fuel" else None)
+
+
+def metrics_frame(results: list[ExperimentResult]) -> pd.DataFrame:
+    """The metrics table (one row per experiment; ``in_network`` marks extrapolated points)."""
+    rows = [{"op": r.op, "path": r.path, **r.metrics, "in_network": r.in_network}
+            for r in results]
+    frame = pd.DataFrame(rows, columns=[*METRIC_COLUMNS, "in_network"])
+    frame["n"] = frame["n"].astype("int64")
+    return frame
+
+
+def format_metrics(frame: pd.DataFrame) -> str:
+    head = f"{'op':<5} {'path':<5} {'n':>6} {'rmse':>9} {'fit%':>7} {'max|e|':>8} {'bias':>9}"
+    lines = [head, "-" * len(head)]
+    for r in frame.itertuples():
+        note = "" if r.in_network else "  (extrapolated: no local model here)"
+        lines.append(f"{r.op:<5} {r.path:<5} {r.n:>6} {r.rmse:>9.5f} {r.fit_percent:>7.2f} "
+                     f"{r.max_abs_error:>8.4f} {r.bias:>+9.5f}{note}")
+    return "\n".join(lines)
