@@ -1,0 +1,491 @@
+"""Experiment design: engine timing (paper Eq. 24-26) and maximum-length PRBS excitations.
+
+The PRBS is a maximum-length sequence from :func:`scipy.signal.max_len_seq`, mapped to two
+levels and held for ``n_r`` model samples per bit (clock period ``T_c = n_r T``), so that every
+clock edge falls on a multiple of the model sample time ``T``.
+
+Clock rule (docs/excitation.md). With ``T_cyc = i 60 / n_e`` and ``T_seg = T_cyc / n_cyl``
+(Eq. 24-25) the paper asks ``T_c > 2 T_seg`` for an engine with two exhaust banks (Eq. 26):
+a bank fires every ``2 T_seg``, and a level must last longer than that to be executed by at
+least one injection of every bank. afrid uses the same reasoning for any number of banks,
+``T_c > banks * T_seg`` (the firing interval of one bank); for one bank this is
+``T_c > T_seg``: every level is seen by at least one combustion event at the one sensor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .errors import DesignError
+
+__all__ = [
+    "SIGNALS",
+    "EngineTiming",
+    "PrbsDesign",
+    "engine_timing",
+    "clock_multiple",
+    "order_for_settle",
+    "levels_from_lambda_band",
+    "prbs_bits",
+    "design_prbs",
+    "excitation_frame",
+    "excitation_psd",
+    "model_rate_signal",
+    "lambda_range",
+]
+
+#: excitation signal -> path it excites
+SIGNALS = {"tr": "air", "fp": "fuel"}
+_EPS = 1e-9
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise DesignError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out) or out <= 0:
+        raise DesignError(f"{name} must be > 0, got {value!r}")
+    return out
+
+
+def _whole(value: Any, name: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise DesignError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise DesignError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EngineTiming:
+    """Engine time periods at one speed (paper Eq. 24-25).
+
+    Examples
+    --------
+    >>> t = engine_timing(1000, cylinders=6, banks=2)
+    >>> round(t.t_cyc, 6), round(t.t_seg, 6), round(t.min_clock, 6)
+    (0.12, 0.02, 0.04)
+    >>> t.firing_frequency, t.bank_firing_frequency
+    (50.0, 25.0)
+    """
+
+    ne: float
+    cylinders: int = 6
+    revs_per_cycle: int = 2
+    banks: int = 2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ne", _positive(self.ne, "speed (ne)"))
+        object.__setattr__(self, "cylinders", _whole(self.cylinders, "cylinders"))
+        object.__setattr__(self, "revs_per_cycle", _whole(self.revs_per_cycle, "revs_per_cycle"))
+        object.__setattr__(self, "banks", _whole(self.banks, "banks"))
+        if self.cylinders % self.banks:
+            raise DesignError(
+                f"banks must divide the number of cylinders, got {self.banks} banks for "
+                f"{self.cylinders} cylinders"
+            )
+
+    @property
+    def t_cyc(self) -> float:
+        """Duration of one engine cycle [s] (Eq. 24)."""
+        return self.revs_per_cycle * 60.0 / self.ne
+
+    @property
+    def t_seg(self) -> float:
+        """Segment time [s]: the interval between two firings of the engine (Eq. 25)."""
+        return self.t_cyc / self.cylinders
+
+    @property
+    def min_clock(self) -> float:
+        """The clock period must exceed this [s]: ``banks * T_seg`` (Eq. 26 for two banks)."""
+        return self.banks * self.t_seg
+
+    @property
+    def firing_frequency(self) -> float:
+        """Firing frequency of the whole engine [Hz] (pulses at the banks' confluence)."""
+        return 1.0 / self.t_seg
+
+    @property
+    def bank_firing_frequency(self) -> float:
+        """Firing frequency of one bank [Hz] (the lowest firing frequency in the exhaust)."""
+        return 1.0 / self.min_clock
+
+
+def engine_timing(
+    ne: float, *, cylinders: int = 6, revs_per_cycle: int = 2, banks: int = 2
+) -> EngineTiming:
+    """Engine timing at speed ``ne`` [1/min]; see :class:`EngineTiming`."""
+    return EngineTiming(ne=ne, cylinders=cylinders, revs_per_cycle=revs_per_cycle, banks=banks)
+
+
+def clock_multiple(
+    timing: EngineTiming, sample_time: float, n_r: int | None = None
+) -> int:
+    """The clock multiple ``n_r`` (``T_c = n_r T``) that satisfies the clock rule.
+
+    Without ``n_r``, the smallest whole ``n_r`` with ``n_r T > banks * T_seg``; with ``n_r``,
+    that value after checking it.
+
+    Raises
+    ------
+    DesignError
+        ``n_r`` breaks the rule (the message gives the smallest allowed value).
+
+    Examples
+    --------
+    >>> clock_multiple(engine_timing(1000), 0.1)
+    1
+    >>> clock_multiple(engine_timing(1000), 0.02)   # 2 T_seg = 0.04 s: 0.04 is not enough
+    3
+    """
+    ts = _positive(sample_time, "sample_time")
+    smallest = max(1, math.floor(timing.min_clock / ts * (1 + _EPS)) + 1)
+    if n_r is None:
+        return smallest
+    n_r = _whole(n_r, "clock multiple (n_r)")
+    if n_r < smallest:
+        raise DesignError(
+            f"clock multiple must be >= {smallest} at {timing.ne:g} 1/min with "
+            f"{timing.cylinders} cylinders and {timing.banks} bank(s), got {n_r}: "
+            f"T_c = {n_r} x {ts:g} s = {n_r * ts:.4g} s is not longer than "
+            f"{timing.banks} T_seg = {timing.min_clock:.4g} s; use --clock-multiple {smallest} "
+            "or more"
+        )
+    return n_r
+
+
+_clock_multiple = clock_multiple
+
+
+def order_for_settle(settle: float, t_c: float, *, minimum: int = 2, maximum: int = 32) -> int:
+    """Smallest register length whose period ``(2^n - 1) T_c`` covers ``settle`` seconds."""
+    settle = _positive(settle, "settle")
+    t_c = _positive(t_c, "t_c")
+    n = max(minimum, math.ceil(math.log2(settle / t_c * (1 - _EPS) + 1)))
+    if n > maximum:
+        raise DesignError(f"settle {settle:g} s needs order {n} > {maximum}; shorten it")
+    return n
+
+
+def levels_from_lambda_band(
+    *,
+    center: float,
+    gain: float,
+    steady_output: float,
+    path: str,
+    band: tuple[float, float] = (0.9, 1.1),
+    lambda_e: float = 1.0,
+) -> tuple[float, float]:
+    """PRBS levels ``center -/+ A`` that keep the steady lambda inside ``band``.
+
+    Uses the local static gain ``gain`` (output mass per input unit) and the steady output
+    mass ``steady_output`` (``ma_e`` on the air path, ``mf_e`` on the fuel path). Air path:
+    ``lambda = lambda_e (ma_e + G du) / ma_e``; fuel path:
+    ``lambda = lambda_e mf_e / (mf_e + G du)``. ``A`` is the largest amplitude that holds both
+    levels' steady lambda inside the band (a PRBS rarely reaches the steady value, so this is
+    conservative).
+
+    Examples
+    --------
+    >>> lo, hi = levels_from_lambda_band(center=3.91, gain=0.03, steady_output=0.15,
+    ...                                  path="air", band=(0.95, 1.05))
+    >>> round(hi - 3.91, 4)
+    0.25
+    """
+    lo, hi = float(band[0]), float(band[1])
+    if not (0 < lo < lambda_e < hi):
+        raise DesignError(
+            f"lambda band must satisfy 0 < low < lambda_e = {lambda_e:g} < high, got {band!r}"
+        )
+    g = _positive(abs(gain) if gain else gain, "gain")
+    y = _positive(steady_output, "steady output mass")
+    if path == "air":
+        amp = y * min(hi / lambda_e - 1.0, 1.0 - lo / lambda_e) / g
+    elif path == "fuel":
+        amp = y * min(lambda_e / lo - 1.0, 1.0 - lambda_e / hi) / g
+    else:
+        raise DesignError(f"path must be 'air' or 'fuel', got {path!r}")
+    if amp >= abs(center):
+        raise DesignError(
+            f"the lambda band allows an amplitude {amp:.4g} that reaches zero input from "
+            f"center {center:g}; narrow the band"
+        )
+    return center - amp, center + amp
+
+
+def prbs_bits(order: int, state: Sequence[int] | int | None = None) -> np.ndarray:
+    """One period (``2^order - 1`` bits, 0/1) of a maximum-length sequence.
+
+    ``state`` is the initial register state: ``order`` bits, or an integer ``1..2^order - 1``
+    whose binary digits (least significant first) are the bits; default all ones.
+    """
+    from scipy.signal import max_len_seq
+
+    order = _whole(order, "order", 2)
+    if order > 32:
+        raise DesignError(f"order must be <= 32, got {order}")
+    bits = _state_bits(order, state)
+    seq, _ = max_len_seq(order, state=bits)
+    return seq.astype(np.int8)
+
+
+def _state_bits(order: int, state: Sequence[int] | int | None) -> np.ndarray | None:
+    if state is None:
+        return None
+    if isinstance(state, (int, np.integer)) and not isinstance(state, bool):
+        top = 2**order - 1
+        if not 1 <= state <= top:
+            raise DesignError(
+                f"seed (initial register state) must be in 1..{top} for order {order}, "
+                f"got {state}"
+            )
+        return np.array([(int(state) >> i) & 1 for i in range(order)], dtype=np.int8)
+    bits = np.asarray(state, dtype=np.int8)
+    if bits.shape != (order,) or not np.isin(bits, (0, 1)).all() or not bits.any():
+        raise DesignError(f"state must be {order} bits, not all zero, got {state!r}")
+    return bits
+
+
+@dataclass(frozen=True, kw_only=True)
+class PrbsDesign:
+    """A PRBS experiment design (what ``afrid design-prbs`` prints and stores).
+
+    ``period`` is the PRBS period in seconds, ``(2^order - 1) T_c``; ``period_bits`` the
+    number of bits per period. The lead (at the mid level) is a whole number of model samples.
+    """
+
+    timing: EngineTiming
+    signal: str
+    sample_time: float
+    n_r: int
+    order: int
+    levels: tuple[float, float]
+    lead: float = 0.0
+    periods: float = 1.0
+    rate: float = 10.0
+    seed: int | None = None
+
+    @property
+    def t_c(self) -> float:
+        return self.n_r * self.sample_time
+
+    @property
+    def period_bits(self) -> int:
+        return 2**self.order - 1
+
+    @property
+    def period(self) -> float:
+        return self.period_bits * self.t_c
+
+    @property
+    def mid(self) -> float:
+        return 0.5 * (self.levels[0] + self.levels[1])
+
+    @property
+    def amplitude(self) -> float:
+        return 0.5 * (self.levels[1] - self.levels[0])
+
+    @property
+    def lead_samples(self) -> int:
+        """Model samples at the mid level before the PRBS starts."""
+        return math.ceil(self.lead / self.sample_time - _EPS)
+
+    @property
+    def bits_total(self) -> int:
+        return math.ceil(self.periods * self.period_bits - _EPS)
+
+    @property
+    def duration(self) -> float:
+        return (self.lead_samples + self.bits_total * self.n_r) * self.sample_time
+
+    @property
+    def path(self) -> str:
+        return SIGNALS[self.signal]
+
+    def to_meta(self) -> dict[str, Any]:
+        t = self.timing
+        return {
+            "signal": self.signal, "path": self.path, "ne": t.ne, "cylinders": t.cylinders,
+            "revs_per_cycle": t.revs_per_cycle, "banks": t.banks, "t_cyc": t.t_cyc,
+            "t_seg": t.t_seg, "clock_rule": f"t_c > {t.banks} t_seg", "t_c": self.t_c,
+            "n_r": self.n_r, "order": self.order, "period": self.period,
+            "period_bits": self.period_bits, "periods": self.periods,
+            "levels": [float(x) for x in self.levels], "mid": self.mid, "lead": self.lead,
+            "lead_samples": self.lead_samples, "sample_time": self.sample_time,
+            "rate": self.rate, "seed": self.seed, "duration": self.duration,
+            "firing_frequency": t.firing_frequency,
+            "bank_firing_frequency": t.bank_firing_frequency,
+        }
+
+    @classmethod
+    def from_meta(cls, meta: Mapping[str, Any]) -> PrbsDesign:
+        """The design stored in an excitation file's metadata (checked again)."""
+        try:
+            timing = engine_timing(
+                meta["ne"], cylinders=meta["cylinders"],
+                revs_per_cycle=meta["revs_per_cycle"], banks=meta["banks"],
+            )
+            return design_prbs(
+                timing=timing, signal=meta["signal"], sample_time=meta["sample_time"],
+                clock_multiple=meta["n_r"], order=meta["order"], levels=meta["levels"],
+                lead=meta.get("lead", 0.0), periods=meta.get("periods", 1.0),
+                rate=meta.get("rate"), seed=meta.get("seed"),
+            )
+        except KeyError as exc:
+            raise DesignError(f"excitation metadata lacks {exc.args[0]!r}") from None
+
+    def describe(self) -> str:
+        t = self.timing
+        lines = [
+            f"signal {self.signal} ({self.path} path), levels {self.levels[0]:.6g} / "
+            f"{self.levels[1]:.6g} (mid {self.mid:.6g}, amplitude {self.amplitude:.4g})",
+            f"engine {t.ne:g} 1/min, {t.cylinders} cylinders, {t.banks} bank(s), "
+            f"{t.revs_per_cycle} rev/cycle: T_cyc {t.t_cyc * 1e3:.4g} ms, "
+            f"T_seg {t.t_seg * 1e3:.4g} ms, firing {t.firing_frequency:.4g} Hz "
+            f"(one bank {t.bank_firing_frequency:.4g} Hz)",
+            f"clock T_c = {self.n_r} x {self.sample_time:g} s = {self.t_c:.4g} s "
+            f"(rule T_c > {t.banks} T_seg = {t.min_clock * 1e3:.4g} ms)",
+            f"order {self.order}: period {self.period_bits} bits = {self.period:.6g} s, "
+            f"{self.periods:g} period(s), lead {self.lead_samples * self.sample_time:g} s, "
+            f"duration {self.duration:.6g} s at {self.rate:g} Hz",
+        ]
+        return "\n".join(lines)
+
+
+def design_prbs(
+    *,
+    timing: EngineTiming,
+    signal: str,
+    sample_time: float = 0.1,
+    order: int | None = None,
+    settle: float | None = None,
+    levels: Sequence[float],
+    clock_multiple: int | None = None,
+    lead: float = 0.0,
+    periods: float = 1.0,
+    rate: float | None = None,
+    seed: int | None = None,
+) -> PrbsDesign:
+    """Design a PRBS for one operating point.
+
+    Parameters
+    ----------
+    timing
+        Engine timing at the operating point (:func:`engine_timing`).
+    signal
+        ``"tr"`` (air path) or ``"fp"`` (fuel path).
+    sample_time
+        Model sample time ``T`` [s]; clock edges fall on its multiples.
+    order, settle
+        Register length, or the time [s] one period must cover (smallest such order).
+    levels
+        ``(low, high)``.
+    clock_multiple
+        ``n_r``; default the smallest allowed by the clock rule.
+    lead
+        Seconds at the mid level before the PRBS (rounded up to whole model samples).
+    periods
+        Number of PRBS periods (fractions allowed, rounded up to whole bits).
+    rate
+        Rate [Hz] of the written signal, a whole multiple of ``1 / sample_time``; default
+        ``1 / sample_time``.
+    seed
+        Initial register state (integer ``1..2^order - 1``); default all ones.
+
+    Raises
+    ------
+    DesignError
+        A rule is broken (clock, levels, order, rate).
+    """
+    if signal not in SIGNALS:
+        raise DesignError(f"signal must be 'tr' or 'fp', got {signal!r}")
+    ts = _positive(sample_time, "sample_time")
+    n_r = _clock_multiple(timing, ts, clock_multiple)
+    if (order is None) == (settle is None):
+        raise DesignError("give exactly one of order and settle")
+    if order is None:
+        order = order_for_settle(settle, n_r * ts)  # type: ignore[arg-type]
+    order = _whole(order, "order", 2)
+    if order > 32:
+        raise DesignError(f"order must be <= 32, got {order}")
+    if len(levels) != 2:
+        raise DesignError(f"levels must be (low, high), got {levels!r}")
+    low, high = float(levels[0]), float(levels[1])
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise DesignError(f"levels must be finite with low < high, got {low!r}, {high!r}")
+    if low < 0:
+        raise DesignError(f"the low level must be >= 0 ({signal} is a physical command), "
+                          f"got {low!r}")
+    rate = 1.0 / ts if rate is None else _positive(rate, "rate")
+    per = rate * ts
+    if abs(per - round(per)) > 1e-6 * max(1.0, per) or round(per) < 1:
+        raise DesignError(
+            f"rate must be a whole multiple of 1 / sample_time = {1 / ts:g} Hz so that clock "
+            f"edges fall on samples, got {rate:g} Hz"
+        )
+    lead = float(lead)
+    if not math.isfinite(lead) or lead < 0:
+        raise DesignError(f"lead must be >= 0 s, got {lead!r}")
+    periods = _positive(periods, "periods")
+    if seed is not None:
+        _state_bits(order, int(seed))
+    return PrbsDesign(
+        timing=timing, signal=signal, sample_time=ts, n_r=n_r, order=order,
+        levels=(low, high), lead=lead, periods=periods, rate=float(rate),
+        seed=None if seed is None else int(seed),
+    )
+
+
+def model_rate_signal(design: PrbsDesign) -> np.ndarray:
+    """The command at the model sample times: lead at the mid level, then the held bits."""
+    bits = prbs_bits(design.order, design.seed)
+    reps = math.ceil(design.bits_total / bits.size)
+    seq = np.tile(bits, reps)[: design.bits_total]
+    low, high = design.levels
+    held = np.repeat(np.where(seq > 0, high, low), design.n_r)
+    return np.concatenate([np.full(design.lead_samples, design.mid), held])
+
+
+def excitation_frame(design: PrbsDesign) -> pd.DataFrame:
+    """The excitation table: ``time`` and the command column, at ``design.rate``."""
+    per = round(design.rate * design.sample_time)
+    values = np.repeat(model_rate_signal(design), per)
+    time = np.arange(values.size) / design.rate
+    return pd.DataFrame({"time": time, design.signal: values})
+
+
+def excitation_psd(
+    values: np.ndarray, rate: float, *, nperseg: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Welch power spectral density of the command's deviation from its mean (Fig. 10)."""
+    from scipy.signal import welch
+
+    x = np.asarray(values, dtype=float)
+    x = x - x.mean()
+    if nperseg is None:
+        nperseg = min(x.size, 256 * max(1, round(rate / 10)))
+    return welch(x, fs=rate, nperseg=nperseg)
+
+
+def lambda_range(design: PrbsDesign, *, gain: float, steady_output: float,
+                 lambda_e: float = 1.0) -> tuple[float, float]:
+    """Steady lambda at the two levels for a local gain (the check of the lambda band)."""
+    dy = gain * design.amplitude
+    if design.path == "air":
+        lam = (lambda_e * (steady_output - dy) / steady_output,
+               lambda_e * (steady_output + dy) / steady_output)
+    else:
+        lam = (lambda_e * steady_output / (steady_output + dy),
+               lambda_e * steady_output / (steady_output - dy))
+    return min(lam), max(lam)
+

@@ -1,0 +1,557 @@
+"""Preprocessing of raw bench logs: anti-alias filter, down-sampling, steady state, Eq. 13/14.
+
+A raw log (``time, ne, tr, fp, lambda`` and optionally ``maf`` at e.g. 1 kHz) becomes the
+signal table of SPEC.md at the model sample time ``T``:
+
+- measured channels (``ne``, ``lambda``, ``maf``) pass a linear-phase FIR low-pass (Kaiser
+  window, passband flat to ``0.3 / T``, >= 60 dB from ``0.5 / T``: 3 Hz and 5 Hz at
+  T = 0.1 s) applied centred, i.e. with zero phase, and are sampled at ``t0 + kT``;
+- held commands (``tr``, ``fp``) are averaged over each sample interval ``[kT, (k+1)T)``: the
+  inverse of the zero-order hold, which returns a command held between clock edges exactly;
+- the steady state comes from the steady window (default: the leading segment before the
+  excited command first changes); ``ma_e`` from ``maf`` averaged over whole engine cycles,
+  ``ma_e = mean(maf) T_cyc / n_cyl``; ``mf_e = ma_e / (Lth lambda_e)``;
+- Eq. 13 / 14 in the form that holds for a steady lambda that is not exactly 1:
+  air path ``ma(k) = ma_e lambda(k) / lambda_e``, fuel path ``mf(k) = mf_e lambda_e /
+  lambda(k)`` (the other mass is constant during the experiment).
+
+docs/preprocess.md gives the filter's measured response.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .errors import DataError, SchemaError
+from .excitation import engine_timing
+from .model import LTH
+
+__all__ = [
+    "AntiAliasFilter",
+    "Preprocessed",
+    "antialias_filter",
+    "downsample_measured",
+    "downsample_held",
+    "steady_window",
+    "preprocess",
+    "preprocess_experiment",
+    "merge",
+    "MA_E_RANGE",
+]
+
+#: plausible steady air mass per cylinder [g/cyl]; outside it, maf is in other units
+MA_E_RANGE = (0.01, 1.0)
+MEASURED = ("ne", "lambda", "maf")
+HELD = ("tr", "fp")
+PATH_OF = {"air": ("tr", "ma"), "fuel": ("fp", "mf")}
+MIN_STOPBAND_DB = 40.0
+
+
+@dataclass(frozen=True)
+class AntiAliasFilter:
+    """A linear-phase FIR low-pass for ``rate`` -> ``1 / sample_time`` (odd length, centred)."""
+
+    taps: np.ndarray = field(repr=False)
+    rate: float
+    sample_time: float
+    factor: int
+    f_pass: float
+    f_stop: float
+    attenuation_db: float
+
+    @property
+    def numtaps(self) -> int:
+        return int(self.taps.size)
+
+    @property
+    def half_length(self) -> float:
+        """Seconds of data each side of a sample that the filter uses."""
+        return (self.taps.size - 1) / 2 / self.rate
+
+    def response_db(self, freqs: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Magnitude response [dB] at ``freqs`` [Hz] (zero phase: the FIR is applied centred)."""
+        from scipy.signal import freqz
+
+        f = np.atleast_1d(np.asarray(freqs, dtype=float))
+        _, h = freqz(self.taps, worN=f, fs=self.rate)
+        return 20.0 * np.log10(np.maximum(np.abs(h), 1e-300))
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "type": "linear-phase FIR (Kaiser window), applied centred (zero phase)",
+            "numtaps": self.numtaps, "rate": self.rate, "f_pass": self.f_pass,
+            "f_stop": self.f_stop, "design_attenuation_db": self.attenuation_db,
+        }
+
+
+@lru_cache(maxsize=16)
+def _design(rate: float, sample_time: float, f_pass: float, f_stop: float,
+            attenuation: float) -> np.ndarray:
+    from scipy.signal import firwin, kaiserord
+
+    numtaps, beta = kaiserord(attenuation, (f_stop - f_pass) / (0.5 * rate))
+    numtaps |= 1  # odd: a whole-sample centre, so the filter has no delay at all
+    taps = firwin(numtaps, 0.5 * (f_pass + f_stop), window=("kaiser", beta), fs=rate)
+    taps.setflags(write=False)
+    return taps
+
+
+def antialias_filter(
+    rate: float,
+    sample_time: float = 0.1,
+    *,
+    f_pass: float | None = None,
+    f_stop: float | None = None,
+    attenuation_db: float = 60.0,
+) -> AntiAliasFilter:
+    """The anti-alias filter for down-sampling from ``rate`` [Hz] to ``sample_time`` [s].
+
+    Defaults: passband edge ``0.3 / T`` (3 Hz at T = 0.1 s), stopband edge ``0.5 / T`` (the
+    model rate's Nyquist frequency, 5 Hz), ``attenuation_db`` = 60 dB in the stopband (the
+    Kaiser design's passband ripple is then 0.1 %, 0.009 dB).
+
+    Raises
+    ------
+    DataError
+        The rate is not a whole multiple of the model rate.
+
+    Examples
+    --------
+    >>> f = antialias_filter(1000.0, 0.1)
+    >>> f.factor, f.numtaps
+    (100, 1815)
+    >>> bool(f.response_db([25.0])[0] < -60), bool(abs(f.response_db([2.0])[0]) < 0.05)
+    (True, True)
+    """
+    factor = _factor(rate, sample_time)
+    f_pass = 0.4 / sample_time if f_pass is None else float(f_pass)
+    f_stop = 0.6 / sample_time if f_stop is None else float(f_stop)
+    if not 0 < f_pass < f_stop < 0.5 * rate:
+        raise DataError(
+            f"filter edges must satisfy 0 < f_pass < f_stop < rate / 2, got {f_pass:g}, "
+            f"{f_stop:g} Hz at {rate:g} Hz"
+        )
+    taps = _design(float(rate), float(sample_time), f_pass, f_stop, float(attenuation_db))
+    return AntiAliasFilter(taps=taps, rate=float(rate), sample_time=float(sample_time),
+                           factor=factor, f_pass=f_pass, f_stop=f_stop,
+                           attenuation_db=float(attenuation_db))
+
+
+def _factor(rate: float, sample_time: float, source: str = "") -> int:
+    per = rate * sample_time
+    factor = int(round(per))
+    if factor < 1 or abs(per - factor) > 1e-6 * max(per, 1.0):
+        where = f"{source}: " if source else ""
+        raise DataError(
+            f"{where}the sample rate {rate:.6g} Hz is not a whole multiple of the target rate "
+            f"{1 / sample_time:.6g} Hz (sample time {sample_time:g} s); resample the log to a "
+            "multiple (e.g. afrid import --rate) or choose another --sample-time"
+        )
+    return factor
+
+
+def downsample_measured(x: np.ndarray, filt: AntiAliasFilter, n_out: int) -> np.ndarray:
+    """Filter ``x`` with the centred FIR and keep samples ``0, M, 2M, ...`` (``n_out`` of them).
+
+    The ends are extended with the mean of the first / last model interval, so the steady
+    lead and the held end do not ring.
+    """
+    from scipy.signal import upfirdn
+
+    x = np.asarray(x, dtype=float)
+    m = filt.factor
+    half = (filt.taps.size - 1) // 2
+    blocks = -(-2 * half // m)
+    left = blocks * m - half
+    right = half + m
+    edge = min(x.size, m)
+    xp = np.empty(left + x.size + right)
+    xp[:left] = x[:edge].mean()
+    xp[left : left + x.size] = x
+    xp[left + x.size :] = x[-edge:].mean()
+    z = upfirdn(filt.taps, xp, up=1, down=m)
+    return z[blocks : blocks + n_out]
+
+
+def downsample_held(x: np.ndarray, factor: int, n_out: int) -> np.ndarray:
+    """Mean of each interval ``[kM, (k+1)M)``: a held command comes back exactly."""
+    x = np.asarray(x, dtype=float)
+    blocks = x[: n_out * factor].reshape(n_out, factor)
+    first = blocks[:, 0]
+    # a constant interval returns its value bit for bit (a mean would round it)
+    constant = blocks.min(axis=1) == blocks.max(axis=1)
+    return np.where(constant, first, blocks.mean(axis=1))
+
+
+def steady_window(time: np.ndarray, command: np.ndarray) -> tuple[float, float]:
+    """The leading segment where the excited command holds its first value: ``(start, end)``.
+
+    ``end`` is the time of the first change (exclusive); for a command that never changes the
+    whole record.
+    """
+    command = np.asarray(command, dtype=float)
+    tol = 1e-9 * max(1.0, abs(float(command[0])))
+    changed = np.flatnonzero(np.abs(command - command[0]) > tol)
+    end = float(time[changed[0]]) if changed.size else float(time[-1]) + (time[1] - time[0])
+    return float(time[0]), end
+
+
+@dataclass(frozen=True)
+class Preprocessed:
+    """A preprocessed signal table and its ``afrid`` metadata (kind ``signals``)."""
+
+    frame: pd.DataFrame
+    meta: Mapping[str, Any]
+
+    @property
+    def experiments(self) -> Mapping[str, Mapping[str, Any]]:
+        return self.meta["experiments"]
+
+
+def _column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
+    if name not in frame.columns:
+        have = ", ".join(map(str, frame.columns)) or "none"
+        raise SchemaError(f"{source}: column {name!r} is missing (columns: {have}); add it")
+    col = frame[name]
+    if not pd.api.types.is_numeric_dtype(col.dtype):
+        raise SchemaError(f"{source}: column {name!r} must be numeric, got {col.dtype}")
+    return col.to_numpy(dtype=float)
+
+
+def _check_time(time: np.ndarray, source: str) -> float:
+    if time.size < 2:
+        raise DataError(f"{source}: needs at least two samples, got {time.size}")
+    bad = ~np.isfinite(time)
+    if bad.any():
+        raise DataError(
+            f"{source}: column 'time' has NaN or infinite values (first at row "
+            f"{int(np.flatnonzero(bad)[0])}); time stamps cannot be repaired, cut the log"
+        )
+    dt = np.diff(time)
+    step = float(np.median(dt))
+    if step <= 0:
+        raise DataError(f"{source}: time must increase, got a median interval of {step:g} s")
+    nonpos = dt <= 0
+    if nonpos.any():
+        i = int(np.flatnonzero(nonpos)[0])
+        what = "repeated" if dt[i] == 0 else "decreasing"
+        raise DataError(
+            f"{source}: {what} time stamps at row {i + 1} (time {time[i + 1]:.6g} s after "
+            f"{time[i]:.6g} s); drop duplicate rows, or, for stacked experiments, add the "
+            "'op' and 'path' columns"
+        )
+    dev = np.abs(dt - step)
+    worst = int(np.argmax(dev))
+    if dev[worst] > 1e-3 * step:
+        raise DataError(
+            f"{source}: non-uniform time: interval {dt[worst]:.6g} s at row {worst + 1}, the "
+            f"median is {step:.6g} s; resample the log to a uniform grid first (e.g. afrid "
+            "import --rate)"
+        )
+    return (time.size - 1) / (time[-1] - time[0])
+
+
+def _repair_gaps(x: np.ndarray, name: str, rate: float, max_gap: float, source: str):
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return x
+    idx = np.flatnonzero(bad)
+    starts = idx[np.r_[True, np.diff(idx) > 1]]
+    ends = idx[np.r_[np.diff(idx) > 1, True]]
+    longest = int(np.max(ends - starts + 1))
+    if longest / rate > max_gap or bad.all():
+        i = int(np.argmax(ends - starts + 1))
+        raise DataError(
+            f"{source}: column {name!r} has a NaN gap of {longest} samples "
+            f"({longest / rate:.4g} s) from row {int(starts[i])}, longer than --max-gap "
+            f"{max_gap:g} s; cut the log there or raise --max-gap"
+        )
+    good = np.flatnonzero(~bad)
+    out = x.copy()
+    out[bad] = np.interp(idx, good, x[good])
+    warnings.warn(
+        f"{source}: column {name!r}: {idx.size} NaN sample(s) in {starts.size} gap(s) (longest "
+        f"{longest / rate * 1e3:.3g} ms) filled by linear interpolation",
+        stacklevel=3,
+    )
+    return out
+
+
+def _held_mean(x: np.ndarray) -> float:
+    """Mean of a command over a window; a constant one returns its value exactly."""
+    return float(x[0]) if x.min() == x.max() else float(np.mean(x))
+
+
+def _whole_cycle_mean(x: np.ndarray, cycle: float) -> float:
+    """Mean over the largest whole number of engine cycles at the end of ``x``."""
+    ncyc = math.floor(x.size / cycle + 1e-9)
+    if ncyc < 1:
+        return float(np.mean(x))
+    n = min(x.size, int(round(ncyc * cycle)))
+    return float(np.mean(x[x.size - n :]))
+
+
+def preprocess_experiment(
+    frame: pd.DataFrame,
+    *,
+    op: str,
+    path: str,
+    sample_time: float = 0.1,
+    cylinders: int = 6,
+    revs_per_cycle: int = 2,
+    banks: int = 2,
+    steady: tuple[float, float] | None = None,
+    ma_e: float | None = None,
+    max_gap: float = 0.02,
+    min_steady: float = 1.0,
+    source: str = "raw log",
+    lth: float = LTH,
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Preprocess one experiment (one operating point, one path); see the module docstring.
+
+    Parameters
+    ----------
+    frame
+        ``time, ne, tr, fp, lambda`` and optionally ``maf`` [g/s].
+    op, path
+        Labels of the experiment (``"OP1"``, ``"air"`` or ``"fuel"``).
+    sample_time
+        Model sample time ``T`` [s]; the log's rate must be a whole multiple of ``1 / T``.
+    cylinders, revs_per_cycle, banks
+        Engine geometry (engine cycle for ``ma_e``; lowest firing frequency for the filter
+        check).
+    steady
+        ``(start, end)`` [s] of the steady window; default the leading segment before the
+        excited command first changes.
+    ma_e
+        Steady air mass [g/cyl]; default from ``maf``.
+    max_gap
+        Longest NaN gap [s] in a measured channel that is filled (with a warning).
+    min_steady
+        Shortest steady window [s] accepted.
+
+    Returns
+    -------
+    (pandas.DataFrame, dict)
+        The table at ``T`` and the experiment's steady state (``ne_e, tr_e, fp_e, lambda_e,
+        ma_e, mf_e`` and where they came from).
+
+    Raises
+    ------
+    SchemaError, DataError
+        Missing columns, bad time stamps, NaN gaps, lambda <= 0, no steady segment, a maf in
+        the wrong units.
+    """
+    if path not in PATH_OF:
+        raise DataError(f"path must be 'air' or 'fuel', got {path!r}")
+    u_name, y_name = PATH_OF[path]
+    time = _column(frame, "time", source)
+    rate = _check_time(time, source)
+    factor = _factor(rate, sample_time, source)
+    n = time.size
+    n_out = n // factor
+    if n_out < 2:
+        raise DataError(f"{source}: shorter than two model samples ({n} rows at {rate:g} Hz)")
+    cols: dict[str, np.ndarray] = {}
+    for name in ("ne", "tr", "fp", "lambda"):
+        cols[name] = _column(frame, name, source)
+    if "maf" in frame.columns:
+        cols["maf"] = _column(frame, "maf", source)
+    for name in HELD:
+        bad = ~np.isfinite(cols[name])
+        if bad.any():
+            raise DataError(
+                f"{source}: command {name!r} has {int(bad.sum())} NaN or infinite value(s), "
+                f"the first at row {int(np.flatnonzero(bad)[0])}; a command cannot be guessed, "
+                "cut the log"
+            )
+    for name in MEASURED:
+        if name in cols:
+            cols[name] = _repair_gaps(cols[name], name, rate, max_gap, source)
+    lam = cols["lambda"]
+    if not np.all(lam > 0):
+        i = int(np.flatnonzero(~(lam > 0))[0])
+        raise DataError(
+            f"{source}: lambda must be > 0, got {lam[i]:g} at row {i}; check the sensor "
+            "channel (an AFR column needs afrid import --afr-stoich)"
+        )
+    if not np.all(cols["ne"] > 0):
+        i = int(np.flatnonzero(~(cols["ne"] > 0))[0])
+        raise DataError(f"{source}: ne must be > 0 1/min, got {cols['ne'][i]:g} at row {i}")
+
+    # --- steady state ----------------------------------------------------------------------
+    if steady is None:
+        start, end = steady_window(time, cols[u_name])
+        origin = f"leading segment before {u_name} changes"
+    else:
+        start, end = float(steady[0]), float(steady[1])
+        origin = "given window"
+    i0 = int(np.searchsorted(time, start - 0.5 / rate))
+    i1 = int(np.searchsorted(time, end - 0.5 / rate))
+    if (i1 - i0) / rate < min_steady:
+        raise DataError(
+            f"{source}: no steady segment: the steady window ({origin}) lasts "
+            f"{(i1 - i0) / rate:.4g} s, at least {min_steady:g} s are needed; record a "
+            "steady lead (afrid design-prbs --lead) or give --steady START END"
+        )
+    win = slice(i0, i1)
+    ne_e = float(np.mean(cols["ne"][win]))
+    timing = engine_timing(ne_e, cylinders=cylinders, revs_per_cycle=revs_per_cycle,
+                           banks=banks)
+    cycle = timing.t_cyc * rate
+    lambda_e = _whole_cycle_mean(lam[win], cycle)
+    tr_e = _held_mean(cols["tr"][win])
+    fp_e = _held_mean(cols["fp"][win])
+    ma_source = "option"
+    if ma_e is None:
+        if "maf" not in cols:
+            raise DataError(
+                f"{source}: no 'maf' column to take the steady air mass from; give --ma-e "
+                "(g/cyl)"
+            )
+        ma_e = _whole_cycle_mean(cols["maf"][win], cycle) * timing.t_cyc / cylinders
+        ma_source = "maf over whole engine cycles"
+        lo, hi = MA_E_RANGE
+        if not lo <= ma_e <= hi:
+            raise DataError(
+                f"{source}: column 'maf' gives a steady air mass of {ma_e:.4g} g/cyl at "
+                f"{ne_e:.5g} 1/min, outside the plausible {lo:g}..{hi:g} g/cyl: maf must be in "
+                "g/s (is it in kg/s, mg/s or kg/h?); convert it (kg/h / 3.6 = g/s) or give "
+                "--ma-e"
+            )
+    else:
+        ma_e = float(ma_e)
+        if not (math.isfinite(ma_e) and ma_e > 0):
+            raise DataError(f"ma_e must be > 0 g/cyl, got {ma_e!r}")
+    mf_e = ma_e / (lth * lambda_e)
+
+    # --- filter and down-sample ------------------------------------------------------------
+    filt = antialias_filter(rate, sample_time)
+    out: dict[str, np.ndarray] = {"time": time[0] + np.arange(n_out) * sample_time}
+    for name in ("ne", "tr", "fp", "lambda", "maf"):
+        if name not in cols:
+            continue
+        if name in HELD:
+            out[name] = downsample_held(cols[name], factor, n_out)
+        else:
+            out[name] = downsample_measured(cols[name], filt, n_out)
+    ne_min = float(np.min(out["ne"]))
+    f_low = engine_timing(ne_min, cylinders=cylinders, revs_per_cycle=revs_per_cycle,
+                          banks=banks).bank_firing_frequency
+    att = -float(filt.response_db([f_low])[0])
+    if att < MIN_STOPBAND_DB:
+        raise DataError(
+            f"{source}: the lowest firing frequency in the data, {f_low:.3g} Hz at "
+            f"{ne_min:.5g} 1/min, is attenuated only {att:.1f} dB (< {MIN_STOPBAND_DB:g} dB) "
+            f"by the anti-alias filter (stopband from {filt.f_stop:g} Hz); the engine is too "
+            "slow for this sample time"
+        )
+    lam_k = out["lambda"]
+    if not np.all(lam_k > 0):
+        raise DataError(f"{source}: the filtered lambda is not positive everywhere")
+    if path == "air":
+        out["ma"] = ma_e * lam_k / lambda_e
+    else:
+        out["mf"] = mf_e * lambda_e / lam_k
+    result = pd.DataFrame(out)
+    result["op"] = op
+    result["path"] = path
+    exp = {
+        "ne_e": ne_e, "tr_e": tr_e, "fp_e": fp_e, "lambda_e": lambda_e, "ma_e": ma_e,
+        "mf_e": mf_e, "u_e": tr_e if path == "air" else fp_e,
+        "y_e": ma_e if path == "air" else mf_e, "ma_e_source": ma_source,
+        "steady": [float(time[i0]), float(time[i0] + (i1 - i0) / rate)],
+        "steady_source": origin, "raw_rate": rate, "raw_rows": n, "source": source,
+        "lowest_firing_frequency": f_low, "attenuation_at_firing_db": att,
+    }
+    return result, exp
+
+
+def preprocess(
+    frame: pd.DataFrame,
+    *,
+    op: str | None = None,
+    path: str | None = None,
+    sample_time: float = 0.1,
+    source: str = "raw log",
+    **kwargs: Any,
+) -> Preprocessed:
+    """Preprocess a raw log with one experiment or several stacked (``op``, ``path`` columns).
+
+    ``op`` / ``path`` label a log without those columns; with them, they select experiments
+    (``None`` keeps all). Other keyword arguments go to :func:`preprocess_experiment`.
+
+    Raises
+    ------
+    DataError
+        See :func:`preprocess_experiment`; also no experiment left after selection.
+    """
+    if sample_time is None or not (math.isfinite(sample_time) and sample_time > 0):
+        raise DataError(f"sample_time must be > 0 s, got {sample_time!r}")
+    stacked = "op" in frame.columns and "path" in frame.columns
+    parts: list[pd.DataFrame] = []
+    experiments: dict[str, Any] = {}
+    if stacked:
+        keys = frame[["op", "path"]].astype(str)
+        groups = keys.groupby(["op", "path"], sort=False).indices
+        selected = [(o, p) for (o, p) in groups
+                    if (op is None or o == op) and (path is None or p == path)]
+        if not selected:
+            have = sorted(f"{o}/{p}" for o, p in groups)
+            raise DataError(
+                f"{source}: no experiment {op or '*'}/{path or '*'} in the log (it has {have})"
+            )
+        jobs = [(o, p, frame.iloc[groups[(o, p)]]) for o, p in selected]
+    else:
+        if op is None or path is None:
+            raise DataError(
+                f"{source}: the log has no 'op' and 'path' columns; give --op and --path"
+            )
+        jobs = [(op, path, frame)]
+    filt_meta = None
+    for o, p, part in jobs:
+        out, exp = preprocess_experiment(
+            part, op=o, path=p, sample_time=sample_time,
+            source=source if not stacked else f"{source} [{o}/{p}]", **kwargs,
+        )
+        key = f"{o}/{p}"
+        if key in experiments:
+            raise DataError(f"{source}: experiment {key} appears twice; give each its own op")
+        experiments[key] = exp
+        parts.append(out)
+        filt_meta = antialias_filter(exp["raw_rate"], sample_time).describe()
+    result = pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
+    meta = {"sample_time": float(sample_time), "experiments": experiments,
+            "preprocess": {"filter": filt_meta, "held": list(HELD), "measured": list(MEASURED),
+                           "lth": kwargs.get("lth", LTH)}}
+    return Preprocessed(frame=result, meta=meta)
+
+
+def merge(results: Sequence[Preprocessed], *, sources: Sequence[str] | None = None
+          ) -> Preprocessed:
+    """Stack several preprocessed results (one file per experiment) into one table."""
+    experiments: dict[str, Any] = {}
+    for i, r in enumerate(results):
+        for key, exp in r.experiments.items():
+            if key in experiments:
+                where = f" ({sources[i]})" if sources else ""
+                raise DataError(
+                    f"experiment {key}{where} appears in more than one input; process them "
+                    "separately"
+                )
+            experiments[key] = exp
+    if not results:
+        raise DataError("no input to preprocess")
+    frame = pd.concat([r.frame for r in results], ignore_index=True)
+    meta = dict(results[0].meta)
+    meta["experiments"] = experiments
+    return Preprocessed(frame=frame, meta=meta)
+
