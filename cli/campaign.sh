@@ -1,11 +1,70 @@
 #!/usr/bin/env bash
-# The main job. Until the identification stages land, it simulates the published model on the
-# paper's scenarios and writes the plots to out/.
+# The whole identification campaign on the bundled sample data (the main job, `make demo`).
+#
+#   fit (18 local models: 9 operating points x 2 paths) -> assemble (global and local
+#   offsets) -> validate on the separate validation experiments -> inspect -> report
+#
+# With FROM_RAW=1 the data stage runs first: design-prbs -> synth -> preprocess for every
+# experiment (cli/make_sample_data.sh), into $OUT/data instead of the bundled sample_data/.
+#
+# Usage: cli/campaign.sh            (OUT=out, JOBS=2 by default)
+# Needs `afrid` on PATH (make demo puts .venv/bin first).
 set -euo pipefail
+cd "$(dirname "$0")/.."
 OUT=${OUT:-out}
-mkdir -p "$OUT"
-afrid model paper -o "$OUT/paper.parquet"
-afrid inspect "$OUT/paper.parquet" --plot "$OUT/figs"
-afrid scenario fig13 --model "$OUT/paper.parquet" --plot "$OUT/fig13.png" -o "$OUT/fig13.parquet"
-afrid scenario fig14 --model "$OUT/paper.parquet" --plot "$OUT/fig14.png" -o "$OUT/fig14.parquet"
-echo "campaign: results in $OUT/" >&2
+JOBS=${JOBS:-2}
+DATA=sample_data
+start=$(date +%s.%N)
+mkdir -p "$OUT/models" "$OUT/plots"
+
+if [ "${FROM_RAW:-0}" = 1 ]; then
+    echo "== data: design-prbs, synth, preprocess (raw logs in $OUT/raw)" >&2
+    bash cli/make_sample_data.sh "$OUT/data" "$OUT/raw"
+    DATA=$OUT/data
+fi
+
+OPS="OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"
+
+echo "== fit: 18 local models, structure by free-run simulation SSR" >&2
+fit_one() {  # op path
+    if ! afrid fit "$DATA/estimation/$1-$2.parquet" --op "$1" --path "$2" \
+        --candidates "$OUT/models/$1-$2.candidates.parquet" \
+        -o "$OUT/models/$1-$2.parquet" 2> "$OUT/models/$1-$2.log"; then
+        cat "$OUT/models/$1-$2.log" >&2
+        return 1
+    fi
+    echo "   $1 $2: $(tail -n 1 "$OUT/models/$1-$2.log")" >&2
+}
+export -f fit_one
+export DATA OUT
+for op in $OPS; do for path in air fuel; do echo "$op $path"; done; done |
+    xargs -P "$JOBS" -L 1 bash -c 'fit_one "$@"' _
+
+models=()
+for op in $OPS; do for path in air fuel; do models+=("$OUT/models/$op-$path.parquet"); done; done
+
+echo "== assemble: fuel path OP1, OP4, OP9 (as the paper), both offset modes" >&2
+afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets global -o "$OUT/network.parquet"
+afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets local \
+    -o "$OUT/network-local.parquet"
+
+echo "== validate on the separate validation experiments" >&2
+afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet \
+    -o "$OUT/metrics-global.parquet" --plot-dir "$OUT/plots/global"
+afrid validate --model "$OUT/network-local.parquet" "$DATA"/validation/*.parquet \
+    -o "$OUT/metrics-local.parquet" --plot-dir "$OUT/plots/local" 2>/dev/null
+
+echo "== inspect the identified network" >&2
+afrid inspect "$OUT/network.parquet" --plot "$OUT/plots/network" 2> "$OUT/network.txt"
+
+elapsed=$(python3 -c "import time; print(f'{time.time() - $start:.1f}')")
+echo "== report" >&2
+afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
+    --metrics-local "$OUT/metrics-local.parquet" \
+    --note "Data: \`$DATA\` (estimation and validation experiments of the virtual bench, the published model with all nine fuel models as the engine). Fit, assembly, validation and plots took ${elapsed} s." \
+    --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
+    --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
+    --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
+    --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
+    -o "$OUT/report.md"
+echo "campaign: report $OUT/report.md, plots in $OUT/plots/ (${elapsed} s to the report)" >&2

@@ -9,7 +9,6 @@ from scipy.signal import lfilter
 from afrid.model import LocalARX, Network, PathNetwork, Validity
 from afrid.paper import ALL_OPS, published_network
 from afrid.simulate import delayed, simulate, simulate_path
-
 from helpers import one_model_path
 
 
@@ -35,11 +34,10 @@ def plain_loop(path: PathNetwork, u, ne, tr, delta):
         return [r / tot for r in rho]
 
     def blend(w):
-        a = [sum(wh * (m.a[i] if i < m.ny else 0.0) for wh, m in zip(w, models)) for i in
-             range(ny)]
-        b = [sum(wh * (m.b[j] if j < m.nb else 0.0) for wh, m in zip(w, models)) for j in
-             range(nb)]
-        c = sum(wh * m.c for wh, m in zip(w, models))
+        pairs = list(zip(w, models, strict=True))
+        a = [sum(wh * (m.a[i] if i < m.ny else 0.0) for wh, m in pairs) for i in range(ny)]
+        b = [sum(wh * (m.b[j] if j < m.nb else 0.0) for wh, m in pairs) for j in range(nb)]
+        c = sum(wh * m.c for wh, m in pairs)
         return a, b, c
 
     a0, b0, c0 = blend(weights(0))

@@ -57,9 +57,10 @@ def format_summary(summary: pd.DataFrame) -> str:
             f"{'tau[s]':>7} {'stable':<6} poles")
     lines = [head, "-" * len(head)]
     for r in summary.itertuples():
+        stable = "yes" if r.stable else "NO"
         lines.append(
             f"{r.path:<5} {r.op:<5} {r.ny:>2} {r.nu:>2} {r.d:>2} {r.static_gain:>10.5f} "
-            f"{r.max_pole_modulus:>7.4f} {r.time_constant_s:>7.3f} {('yes' if r.stable else 'NO'):<6} "
+            f"{r.max_pole_modulus:>7.4f} {r.time_constant_s:>7.3f} {stable:<6} "
             + " ".join(_fmt_pole(z) for z in r.poles)
         )
     return "\n".join(lines)
@@ -79,8 +80,8 @@ def scenario(name: str, sample_time: float = 0.1) -> pd.DataFrame:
 
     ``fig13``: throttle steps between 2 and 10 % every 10 s while the speed moves between
     1000 and 2000 1/min over 200 s (Fig. 13). ``fig14``: pulse width steps between 3.5 and
-    5 ms (Fig. 14 shows m_f of about 0.010-0.014 g) over 60 s at 1500 1/min and constant throttle (Fig. 14). The other input is held at
-    the steady value of a central operating point.
+    5 ms over 60 s at 1500 1/min and constant throttle (Fig. 14 shows m_f of about
+    0.010-0.014 g). The other input is held at the steady value of a central operating point.
     """
     dt = sample_time
     if name == "fig13":

@@ -22,7 +22,9 @@ import numpy as np
 from .errors import ModelError
 from .model import LocalARX, Network, PathNetwork, Validity
 
-__all__ = ["edge_widths", "global_offsets", "assemble_path", "assemble_network"]
+SPEED_TOLERANCE = 0.05
+
+__all__ = ["edge_widths", "speed_groups", "global_offsets", "assemble_path", "assemble_network"]
 
 
 def edge_widths(
@@ -40,14 +42,12 @@ def edge_widths(
     """
     if extrapolate not in ("edges", "none"):
         raise ModelError(f"extrapolate must be 'edges' or 'none', got {extrapolate!r}")
-    speeds: dict[float, list[float]] = {}
-    for m in models:
-        speeds.setdefault(m.ne_e, []).append(m.tr_e)
+    groups = speed_groups([m.ne_e for m in models])
     out = []
-    for m in models:
+    for m, g in zip(models, groups, strict=True):
         above = below = sigma_tr
         if extrapolate == "edges":
-            trs = speeds[m.ne_e]
+            trs = [x.tr_e for x, gx in zip(models, groups, strict=True) if gx == g]
             if m.tr_e == max(trs):
                 above = math.inf
             if m.tr_e == min(trs):
@@ -56,6 +56,22 @@ def edge_widths(
         widths.update((overrides or {}).get(m.op, {}))
         out.append(Validity(ne_e=m.ne_e, tr_e=m.tr_e, **widths))
     return tuple(out)
+
+
+def speed_groups(speeds: Sequence[float], rel_tol: float = SPEED_TOLERANCE) -> list[int]:
+    """Group label per model: measured speeds within ``rel_tol`` of each other are one speed.
+
+    Identified models carry the measured steady speed (999.98 1/min, not 1000), so the
+    Table IV rule must not compare speeds for equality.
+    """
+    order = sorted(range(len(speeds)), key=lambda i: speeds[i])
+    labels = [0] * len(speeds)
+    group = 0
+    for prev, cur in zip(order, order[1:], strict=False):
+        if speeds[cur] - speeds[prev] > rel_tol * abs(speeds[prev]):
+            group += 1
+        labels[cur] = group
+    return labels
 
 
 def _centre_weights(path: PathNetwork) -> np.ndarray:
@@ -154,8 +170,8 @@ def assemble_network(
         fuel = [m for m in fuel if m.op in set(fuel_ops)]
     common = {"sigma_ne": sigma_ne, "extrapolate": extrapolate, "offsets": offsets}
     if fuel_sigma_tr is None:
-        speeds = [m.ne_e for m in fuel]
-        fuel_sigma_tr = math.inf if len(set(speeds)) == len(speeds) else sigma_tr
+        groups = speed_groups([m.ne_e for m in fuel])
+        fuel_sigma_tr = math.inf if len(set(groups)) == len(groups) else sigma_tr
     by_path = {p: {op: w for (pp, op), w in (overrides or {}).items() if pp == p}
                for p in ("air", "fuel")}
     return Network(

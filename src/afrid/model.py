@@ -85,7 +85,7 @@ class LocalARX:
     >>> m = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=2.0, y_e=4.0, ne_e=1000, tr_e=4,
     ...              op="OP1", path="air")
     >>> m.static_gain, m.c
-    (2.0, -0.0)
+    (2.0, 0.0)
     """
 
     a: np.ndarray

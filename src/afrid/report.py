@@ -1,0 +1,149 @@
+"""The campaign report: identified against published and true models, validation tables.
+
+Markdown with the tables and links to the figures, so it reads in a terminal, on a forge and
+in any Markdown viewer.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from .model import LocalARX, Network
+
+__all__ = ["model_comparison", "step_error", "campaign_report"]
+
+STEP_SECONDS = 3.5
+
+
+def step_error(model: LocalARX, true_response: np.ndarray, seconds: float = STEP_SECONDS
+               ) -> float:
+    """RMS difference of unit step responses over ``seconds``, relative to the true final value.
+
+    ``true_response`` starts at the step (k = 0) and has at least ``seconds / T`` samples.
+    """
+    n = int(round(seconds / model.sample_time)) + 1
+    ours = model.step_response(n)
+    ref = np.asarray(true_response[:n], dtype=float)
+    return float(np.sqrt(np.mean((ours - ref) ** 2)) / abs(true_response[-1]))
+
+
+def model_comparison(models: Sequence[LocalARX], engine: Network | None,
+                     published: Sequence[LocalARX]) -> pd.DataFrame:
+    """One row per identified model: structure, fit, gains (identified, true, published)."""
+    from .bench import small_signal_response
+
+    pub = {(m.path, m.op): m for m in published}
+    rows = []
+    for m in models:
+        row = {"path": m.path, "op": m.op, "ny": m.ny, "nu": m.nu, "d": m.d,
+               "fit_percent": m.quality.get("fit_percent", math.nan),
+               "gain": m.static_gain, "max_pole": m.max_pole_modulus}
+        p = pub.get((m.path, m.op))
+        if p is not None:
+            row.update(pub_ny=p.ny, pub_nu=p.nu, pub_d=p.d, pub_gain=p.static_gain)
+        if engine is not None:
+            r = small_signal_response(engine, m.op, m.path, n=400)
+            row.update(true_gain=r.gain, true_gain_lambda=r.gain_lambda,
+                       gain_error_pct=100 * (m.static_gain / r.gain - 1),
+                       step_error_pct=100 * step_error(m, r.response))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _table(frame: pd.DataFrame, formats: dict[str, str]) -> str:
+    cols = list(formats)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for rec in frame.to_dict("records"):
+        cells = []
+        for c in cols:
+            v = rec.get(c)
+            if v is None or (isinstance(v, float) and math.isnan(v)):
+                cells.append("")
+            else:
+                cells.append(format(v, formats[c]) if formats[c] else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _params(m: LocalARX) -> str:
+    a = " ".join(f"{x:.4f}" for x in m.a)
+    b = " ".join(f"{x:.5f}" for x in m.b)
+    return f"a = [{a}]; b = [{b}]"
+
+
+def campaign_report(
+    *,
+    models: Sequence[LocalARX],
+    published: Sequence[LocalARX],
+    engine: Network | None,
+    metrics_global: pd.DataFrame,
+    metrics_local: pd.DataFrame,
+    figures: Sequence[str] = (),
+    title: str = "afrid identification campaign",
+    notes: Sequence[str] = (),
+) -> str:
+    """The report as Markdown text."""
+    comp = model_comparison(models, engine, published)
+    out = [f"# {title}", ""]
+    out += list(notes) + ([""] if notes else [])
+
+    out += ["## Local models", "",
+            "Identified structure and free-run fit on the held-out end of each estimation "
+            "record; static gain against the bench engine's small-signal gain (a 0.01 % "
+            "throttle or 0.001 ms step on the true network) and the published model's; step "
+            f"response error: RMS over {STEP_SECONDS} s relative to the true final value.", ""]
+    fmt = {"path": "", "op": "", "ny": "d", "nu": "d", "d": "d", "fit_percent": ".1f",
+           "gain": ".5f"}
+    if "true_gain" in comp:
+        fmt.update(true_gain=".5f", gain_error_pct="+.2f", step_error_pct=".2f")
+    fmt.update(pub_gain=".5f", pub_ny="d", pub_nu="d", pub_d="d")
+    out += [_table(comp, fmt), ""]
+    if "gain_error_pct" in comp:
+        out += [f"Worst gain error {comp['gain_error_pct'].abs().max():.2f} %, worst step "
+                f"response error {comp['step_error_pct'].max():.2f} % (targets: 5 % each).", ""]
+
+    out += ["## Parameters: identified and published", ""]
+    pub = {(m.path, m.op): m for m in published}
+    out += ["| path | op | identified | published |", "|---|---|---|---|"]
+    for m in models:
+        p = pub.get((m.path, m.op))
+        out.append(f"| {m.path} | {m.op} | {_params(m)} | {_params(p) if p else ''} |")
+    out.append("")
+
+    out += ["## Global validation", "",
+            "Each validation experiment simulated with its measured inputs through the "
+            "assembled network (the other path at its steady mass), against measured lambda. "
+            "Two offset modes side by side: `global` (afrid's default: the network's steady "
+            "state at every centre equals the measured one) and `local` (the paper's Eq. 10 "
+            "per model). Fuel-path points without a local model are extrapolated.", ""]
+    both = metrics_global[["path", "op", "fit_percent", "bias", "rmse", "in_network"]].merge(
+        metrics_local[["path", "op", "fit_percent", "bias"]], on=["path", "op"],
+        suffixes=("", "_local"), how="left")
+    both["model"] = np.where(both["in_network"], "local model", "extrapolated")
+    out += [_table(both, {"path": "", "op": "", "model": "", "fit_percent": ".2f",
+                          "bias": "+.5f", "rmse": ".5f", "fit_percent_local": ".2f",
+                          "bias_local": "+.5f"}), ""]
+    for path in ("air", "fuel"):
+        sel = both[(both["path"] == path) & both["in_network"]]
+        if len(sel):
+            out.append(
+                f"- {path} path, points with a local model: fit min "
+                f"{sel['fit_percent'].min():.2f} %, median {sel['fit_percent'].median():.2f} %"
+                f" (global offsets); min {sel['fit_percent_local'].min():.2f} %, median "
+                f"{sel['fit_percent_local'].median():.2f} % (local offsets)")
+        ext = both[(both["path"] == path) & ~both["in_network"]]
+        if len(ext):
+            out.append(
+                f"- {path} path, extrapolated points: fit min {ext['fit_percent'].min():.2f} "
+                f"%, median {ext['fit_percent'].median():.2f} % (global offsets)")
+    out.append("")
+    if figures:
+        out += ["## Figures", ""]
+        for f in figures:
+            out += [f"![{os.path.basename(f)}]({f})", ""]
+    return "\n".join(out)

@@ -1,0 +1,77 @@
+"""The sample campaign end to end, in process: fit 18 local models, assemble, validate.
+
+The engine behind sample_data/ is the bench's (the published model with all nine fuel
+models), so the identified models can be checked against the truth: static gain and step
+response within 5 % of the engine's small-signal ones (the engine is nonlinear: a +-0.2 %
+throttle PRBS moves the weights, so a local fit is a large-signal linearisation; the bench
+engineer measured the PRBS secant gain within 3 % of the small-signal gain, the rest is the
+estimation error at this noise level), and the validation fits of issue 4.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afrid.arx import experiment_from_table, fit_local_model
+from afrid.assemble import assemble_network
+from afrid.bench import bench_engine, small_signal_response
+from afrid.files import read_table
+from afrid.report import step_error
+from afrid.validate import metrics_frame, validate_table
+
+DATA = Path(__file__).resolve().parents[1] / "sample_data"
+OPS = [f"OP{i}" for i in range(1, 10)]
+
+
+@pytest.fixture(scope="module")
+def models():
+    out = []
+    for op in OPS:
+        for path in ("air", "fuel"):
+            table = read_table(DATA / "estimation" / f"{op}-{path}.parquet", kind="signals")
+            exp = experiment_from_table(table, op=op, path=path)
+            out.append(fit_local_model([exp]).model)
+    return out
+
+
+@pytest.fixture(scope="module")
+def validation_tables():
+    return [read_table(f, kind="signals") for f in sorted((DATA / "validation").glob("*.parquet"))]
+
+
+def test_local_models_match_the_engine(models):
+    engine = bench_engine()
+    for m in models:
+        r = small_signal_response(engine, m.op, m.path, n=400)
+        assert m.is_stable, m.op
+        assert m.static_gain == pytest.approx(r.gain, rel=0.05), (m.path, m.op)
+        assert step_error(m, r.response) < 0.05, (m.path, m.op)
+
+
+def test_delays_follow_speed_on_the_fuel_path(models):
+    # the fuel path's delays (3, 2, 1 samples at 1000, 1500, 2000 1/min) come out at the
+    # low and middle speed; at 2000 1/min a near-zero leading coefficient may shift d by one
+    d = {m.op: m.d for m in models if m.path == "fuel"}
+    assert [d[op] for op in OPS[:6]] == [3, 3, 3, 2, 2, 2]
+    assert all(d[op] in (0, 1) for op in OPS[6:])
+
+
+def _validate(models, tables, offsets):
+    net = assemble_network(models, fuel_ops=["OP1", "OP4", "OP9"], offsets=offsets)
+    results = [r for t in tables for r in validate_table(net, t)]
+    return metrics_frame(results).set_index(["path", "op"])["fit_percent"]
+
+
+def test_global_validation_targets(models, validation_tables):
+    fit = _validate(models, validation_tables, "global")
+    air = fit.loc["air"]
+    assert air.min() >= 85.0
+    assert air.median() >= 92.0
+    assert fit.loc["fuel"].loc[["OP1", "OP4", "OP9"]].min() >= 90.0
+
+
+def test_global_offsets_beat_local_offsets_on_the_air_path(models, validation_tables):
+    glob = _validate(models, validation_tables, "global").loc["air"]
+    local = _validate(models, validation_tables, "local").loc["air"]
+    assert np.all(glob > local)  # the bias of Eq. 10 offsets under neighbouring weights
