@@ -13,6 +13,7 @@ Run: ``.venv/bin/python benchmarks/bench_simulate.py``
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import statistics
@@ -82,9 +83,11 @@ def main() -> None:
         frame.iloc[:10].to_parquet(small)
         out = os.path.join(tmp, "out.parquet")
         run_cli(["simulate", "--model", model, small, "-o", out])  # warm the numba cache
-        t_small = min(run_cli(["simulate", "--model", model, small, "-o", out])
-                      for _ in range(3))
-        t_big = min(run_cli(["simulate", "--model", model, big, "-o", out]) for _ in range(3))
+        # interleaved, best of 7 each: start-up varies by a few hundred ms on this machine
+        t_small, t_big = math.inf, math.inf
+        for _ in range(7):
+            t_small = min(t_small, run_cli(["simulate", "--model", model, small, "-o", out]))
+            t_big = min(t_big, run_cli(["simulate", "--model", model, big, "-o", out]))
         work = t_big - t_small
         print(f"CLI simulate, 10 rows (start-up):        {t_small * 1e3:8.1f} ms")
         print(f"CLI simulate, 1e6 rows:                  {t_big * 1e3:8.1f} ms")

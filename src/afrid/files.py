@@ -32,6 +32,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "KINDS",
     "Table",
+    "ArrowTable",
     "read_table",
     "write_table",
     "require_columns",
@@ -48,6 +49,33 @@ def display_name(path: str | os.PathLike) -> str:
     return "<stdin>" if str(path) == "-" else str(path)
 
 
+def _numeric(values: Any, dtype: Any, source: str, col: str, finite: bool) -> np.ndarray:
+    """One column as float64, with the messages of :func:`require_columns`."""
+    if isinstance(dtype, pa.DataType):
+        ok = pa.types.is_integer(dtype) or pa.types.is_floating(dtype)
+    else:
+        ok = pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
+    if not ok:
+        raise SchemaError(f"{source}: column {col!r} must be numeric, got {dtype}")
+    out = np.asarray(values, dtype=float)
+    if finite:
+        bad = ~np.isfinite(out)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise DataError(
+                f"{source}: column {col!r} has {int(bad.sum())} NaN or infinite "
+                f"value(s), the first at row {first}; fill or cut them before this step"
+            )
+    return out
+
+
+def _missing(source: str, col: str, have: Iterable[str]) -> SchemaError:
+    names = ", ".join(map(str, have)) or "none"
+    return SchemaError(
+        f"{source}: column {col!r} is missing (columns: {names}); add it or pick another file"
+    )
+
+
 @dataclass(frozen=True)
 class Table:
     """A Parquet table as read: the data, its ``afrid`` metadata and where it came from."""
@@ -59,6 +87,58 @@ class Table:
     @property
     def kind(self) -> str | None:
         return self.meta.get("kind")
+
+    @property
+    def columns(self) -> list[str]:
+        return [str(c) for c in self.frame.columns]
+
+    def numeric(self, col: str, *, finite: bool = False) -> np.ndarray:
+        """Column ``col`` as float64 (SchemaError if missing or not numeric)."""
+        if col not in self.frame.columns:
+            raise _missing(self.source, col, self.frame.columns)
+        return _numeric(self.frame[col].to_numpy(), self.frame[col].dtype, self.source, col,
+                        finite)
+
+    def strings(self, col: str) -> np.ndarray:
+        return self.frame[col].astype(str).to_numpy()
+
+    def with_columns(self, columns: Mapping[str, np.ndarray]) -> pd.DataFrame:
+        return self.frame.assign(**columns)
+
+
+@dataclass(frozen=True)
+class ArrowTable:
+    """A table kept in Arrow form (no pandas conversion): for large signal files."""
+
+    arrow: pa.Table
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    source: str = "<memory>"
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self.arrow.column_names)
+
+    def numeric(self, col: str, *, finite: bool = False) -> np.ndarray:
+        if col not in self.arrow.column_names:
+            raise _missing(self.source, col, self.arrow.column_names)
+        column = self.arrow.column(col)
+        if column.null_count:
+            values = column.to_numpy(zero_copy_only=False)
+        else:
+            values = column.to_numpy()
+        return _numeric(values, column.type, self.source, col, finite)
+
+    def strings(self, col: str) -> np.ndarray:
+        return np.asarray(self.arrow.column(col).cast(pa.string()).to_numpy(
+            zero_copy_only=False), dtype=str)
+
+    def with_columns(self, columns: Mapping[str, np.ndarray]) -> pa.Table:
+        out = self.arrow
+        for name, values in columns.items():
+            if name in out.column_names:
+                out = out.drop_columns([name])
+            out = out.append_column(name, pa.array(values))
+        return out
 
 
 def _read_arrow(path: str | os.PathLike) -> pa.Table:
@@ -104,7 +184,8 @@ def read_table(
     *,
     kind: str | Iterable[str] | None = None,
     require_meta: bool = False,
-) -> Table:
+    arrow: bool = False,
+) -> Table | ArrowTable:
     """Read a Parquet file and check its ``afrid`` kind and schema version.
 
     Parameters
@@ -116,6 +197,8 @@ def read_table(
         ``afrid`` metadata is accepted unless ``require_meta`` (raw logs written by other tools).
     require_meta
         Refuse a file without ``afrid`` metadata.
+    arrow
+        Keep the data in Arrow form (:class:`ArrowTable`), skipping the pandas conversion.
 
     Raises
     ------
@@ -125,8 +208,8 @@ def read_table(
         Wrong kind, missing metadata or a newer schema version.
     """
     name = display_name(path)
-    arrow = _read_arrow(path)
-    meta = _decode_meta(arrow.schema, name)
+    data = _read_arrow(path)
+    meta = _decode_meta(data.schema, name)
     if meta:
         version = meta.get("version")
         if not isinstance(version, int):
@@ -148,12 +231,14 @@ def read_table(
             raise SchemaError(
                 f"{name}: is a {found!r} file, expected {' or '.join(repr(k) for k in kinds)}"
             )
-    frame = arrow.to_pandas()
-    return Table(frame=frame, meta=meta, source=name)
+    if arrow:
+        return ArrowTable(arrow=data, meta=meta, source=name)
+    return Table(frame=data.to_pandas(), meta=meta, source=name)
 
 
 def require_columns(
-    table: Table, columns: Iterable[str], *, numeric: bool = True, finite: bool = False
+    table: Table | ArrowTable, columns: Iterable[str], *, numeric: bool = True,
+    finite: bool = False,
 ) -> None:
     """Check that ``columns`` exist (and are numeric, and finite) in ``table``.
 
@@ -164,31 +249,16 @@ def require_columns(
     DataError
         ``finite`` and a column holds NaN or infinity.
     """
-    frame = table.frame
     for col in columns:
-        if col not in frame.columns:
-            have = ", ".join(map(str, frame.columns)) or "none"
-            raise SchemaError(
-                f"{table.source}: column {col!r} is missing (columns: {have}); add it or pick "
-                "another file"
-            )
-        if numeric and not pd.api.types.is_numeric_dtype(frame[col].dtype):
-            raise SchemaError(
-                f"{table.source}: column {col!r} must be numeric, got {frame[col].dtype}"
-            )
-        if finite:
-            values = frame[col].to_numpy(dtype=float)
-            bad = ~np.isfinite(values)
-            if bad.any():
-                first = int(np.flatnonzero(bad)[0])
-                raise DataError(
-                    f"{table.source}: column {col!r} has {int(bad.sum())} NaN or infinite "
-                    f"value(s), the first at row {first}; fill or cut them before this step"
-                )
+        if col not in table.columns:
+            raise _missing(table.source, col, table.columns)
+        if numeric:
+            table.numeric(col, finite=finite)
 
 
-def _to_arrow(frame: pd.DataFrame, meta: Mapping[str, Any]) -> pa.Table:
-    arrow = pa.Table.from_pandas(frame, preserve_index=False)
+def _to_arrow(frame: pd.DataFrame | pa.Table, meta: Mapping[str, Any]) -> pa.Table:
+    arrow = frame if isinstance(frame, pa.Table) else pa.Table.from_pandas(
+        frame, preserve_index=False)
     extra = dict(arrow.schema.metadata or {})
     extra[METADATA_KEY] = json.dumps(meta, allow_nan=False, default=_json_default).encode()
     return arrow.replace_schema_metadata(extra)
@@ -204,8 +274,28 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"metadata value of type {type(obj).__name__} is not JSON serialisable")
 
 
+def _encoding_options(arrow: pa.Table) -> dict[str, Any]:
+    """Dictionary encoding and compression only for the columns where they pay.
+
+    Measured signals (noisy floats) neither dictionary-encode nor compress; trying costs more
+    than half the write time of a large table. Strings, integers and floats that repeat (held
+    commands, steady segments) keep dictionary encoding and snappy compression.
+    """
+    packed = []
+    for name, column in zip(arrow.column_names, arrow.columns, strict=True):
+        if not pa.types.is_floating(column.type) or column.num_chunks == 0:
+            packed.append(name)
+            continue
+        head = column.chunk(0).to_numpy(zero_copy_only=False)[:4096]
+        if head.size < 16 or np.count_nonzero(np.diff(head)) < head.size // 2:
+            packed.append(name)
+    compression = {name: ("snappy" if name in packed else "none")
+                   for name in arrow.column_names}
+    return {"use_dictionary": packed, "compression": compression}
+
+
 def write_table(
-    frame: pd.DataFrame,
+    frame: pd.DataFrame | pa.Table,
     path: str | os.PathLike,
     *,
     kind: str,
@@ -222,9 +312,7 @@ def write_table(
         arrow = _to_arrow(frame, full)
     except ValueError as exc:  # NaN/inf in metadata or unconvertible columns
         raise SchemaError(f"{display_name(path)}: cannot be written ({exc})") from exc
-    # dictionary encoding only pays for strings; on float signals it costs time for nothing
-    options = {"use_dictionary": [f.name for f in arrow.schema
-                                  if not pa.types.is_floating(f.type)]}
+    options = _encoding_options(arrow)
     if str(path) == "-":
         buf = io.BytesIO()
         pq.write_table(arrow, buf, **options)

@@ -9,7 +9,8 @@ import pandas as pd
 
 from .errors import DataError
 
-__all__ = ["time_step", "experiments", "experiment_rows", "experiment_key"]
+__all__ = ["time_step", "experiments", "experiment_rows", "experiment_rows_of_keys",
+           "experiment_key"]
 
 
 def time_step(time: np.ndarray, source: str, *, rtol: float = 1e-6) -> float:
@@ -34,10 +35,13 @@ def time_step(time: np.ndarray, source: str, *, rtol: float = 1e-6) -> float:
             f"{source}: column 'time' must be strictly increasing, but row {row} "
             f"(t = {t[row]!r}) repeats or goes back; sort the table and drop repeated stamps"
         )
-    step = float(np.median(dt))
-    bad = np.abs(dt - step) > rtol * max(step, 1e-12) + 1e-9 * max(1.0, float(np.abs(t).max()))
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0]) + 1
+    # the mean step of a uniform axis is its step; the median (for the message) only on error
+    step = float((t[-1] - t[0]) / (t.size - 1))
+    tol = rtol * max(step, 1e-12) + 1e-9 * max(1.0, abs(float(t[0])), abs(float(t[-1])))
+    if np.abs(dt - step).max() > tol:
+        step = float(np.median(dt))
+        bad = np.abs(dt - step) > tol
+        row = int(np.flatnonzero(bad)[0]) + 1 if bad.any() else 1
         raise DataError(
             f"{source}: column 'time' is not uniform: step {dt[row - 1]:.6g} s at row {row}, "
             f"expected {step:.6g} s; resample to a uniform axis first"
@@ -64,13 +68,22 @@ def experiments(frame: pd.DataFrame) -> Iterator[tuple[str | None, pd.DataFrame]
 
 def experiment_rows(frame: pd.DataFrame) -> Iterator[tuple[str | None, np.ndarray | None]]:
     """Like :func:`experiments`, but the row positions of each part (``None``: all rows)."""
+    keys = None
     if "op" in frame.columns and "path" in frame.columns:
         keys = (frame["op"].astype(str) + "/" + frame["path"].astype(str)).to_numpy()
-        uniq = pd.unique(keys)
-        if len(uniq) == 1:
-            yield str(uniq[0]), None
-            return
-        for key in uniq:
-            yield str(key), np.flatnonzero(keys == key)
-    else:
+    yield from experiment_rows_of_keys(keys)
+
+
+def experiment_rows_of_keys(
+    keys: np.ndarray | None,
+) -> Iterator[tuple[str | None, np.ndarray | None]]:
+    """Row positions per distinct ``"OP/path"`` key, in order of first appearance."""
+    if keys is None:
         yield None, None
+        return
+    uniq = pd.unique(keys)
+    if len(uniq) == 1:
+        yield str(uniq[0]), None
+        return
+    for key in uniq:
+        yield str(key), np.flatnonzero(keys == key)

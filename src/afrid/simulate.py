@@ -15,15 +15,15 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-import pandas as pd
 from numba import njit
 
 from .errors import DataError, ModelError
-from .files import Table, require_columns
+from .files import ArrowTable, Table
 from .model import Network, PathNetwork
-from .signals import experiment_rows, time_step
+from .signals import experiment_rows_of_keys, time_step
 
 __all__ = [
     "delayed",
@@ -36,61 +36,62 @@ __all__ = [
 ]
 
 
-_CHUNK = 8192
+_CHUNK = 4096
 _PARALLEL_MIN = 100_000
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _log_weights(ne, trd, cn, isn, ct, isa, isb, out):  # pragma: no cover - compiled
-    """Log validities, each row shifted so its largest entry is 0 (exp never all-underflows)."""
-    n, nm = out.shape
+def _log_weights(ne, trd, cn, isn, ct, isa, isb, out, top):  # pragma: no cover - compiled
+    """Log validities ``out[h, k]``, each sample shifted so its largest entry is 0.
+
+    The shift keeps ``exp`` from underflowing to all zeros far outside the grid (the weights
+    are normalised afterwards, so a common factor does not matter). The side-dependent
+    throttle width is applied without a branch (``max`` / ``min`` of the distance), so the
+    inner loop over samples vectorises.
+    """
+    nm, n = out.shape
+    for h in range(nm):
+        c_ne = cn[h]
+        s_ne = isn[h]
+        c_tr = ct[h]
+        s_up = isa[h]
+        s_dn = isb[h]
+        for k in range(n):
+            dt = trd[k] - c_tr
+            x = (ne[k] - c_ne) * s_ne
+            up = max(dt, 0.0) * s_up
+            dn = min(dt, 0.0) * s_dn
+            out[h, k] = -(x * x + up * up + dn * dn)
     for k in range(n):
-        x = ne[k]
-        t = trd[k]
-        for h in range(nm):
-            dt = t - ct[h]
-            s = isa[h] if dt >= 0.0 else isb[h]
-            out[k, h] = -((x - cn[h]) * isn[h]) ** 2 - (dt * s) ** 2
-        top = out[k, 0]
-        for h in range(1, nm):
-            top = max(top, out[k, h])
-        for h in range(nm):
-            out[k, h] -= top
+        top[k] = out[0, k]
+    for h in range(1, nm):
+        for k in range(n):
+            top[k] = max(top[k], out[h, k])
+    for h in range(nm):
+        for k in range(n):
+            out[h, k] -= top[k]
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _blended_recursion(w, theta_t, ny, u, y, k0, y0, u0):  # pragma: no cover - compiled
-    """Advance the blended ARX recursion over samples k0 .. k0 + len(w) - 1 of ``y``.
+def _blended_recursion(P, ny, u, y, k0, y0, u0):  # pragma: no cover - compiled
+    """Advance the ARX recursion over samples ``k0 .. k0 + len(P) - 1`` of ``y``.
 
-    ``theta_t[:, h] = [c, a_1..a_ny, b_1..b_nb]`` of model h (padded); ``w`` holds
-    unnormalised weights. Each blended coefficient is a short dot product over the models,
-    formed where it is used (no temporary, so the compiler keeps it in registers).
+    ``P[r] = [c, a_1..a_ny, b_1..b_nb, total weight]``: the parameters blended with the
+    unnormalised weights of sample ``k0 + r`` (one matrix product per chunk, see
+    :func:`simulate_path`); dividing by the total weight normalises them (Eq. 5).
     """
-    n, nm = w.shape
-    npar = theta_t.shape[0]
-    nb = npar - 1 - ny
+    n, npar = P.shape
+    nb = npar - 2 - ny
     for r in range(n):
         k = k0 + r
-        tot = 0.0
-        acc = 0.0
-        for h in range(nm):
-            tot += w[r, h]
-            acc += w[r, h] * theta_t[0, h]
-        for i in range(ny):
-            j = k - 1 - i
-            past = y[j] if j >= 0 else y0
-            s = 0.0
-            for h in range(nm):
-                s += w[r, h] * theta_t[1 + i, h]
-            acc -= s * past
+        acc = P[r, 0]
         for i in range(nb):
             j = k - 1 - i
-            past = u[j] if j >= 0 else u0
-            s = 0.0
-            for h in range(nm):
-                s += w[r, h] * theta_t[1 + ny + i, h]
-            acc += s * past
-        y[k] = acc / tot
+            acc += P[r, 1 + ny + i] * (u[j] if j >= 0 else u0)
+        for i in range(ny):
+            j = k - 1 - i
+            acc -= P[r, 1 + i] * (y[j] if j >= 0 else y0)
+        y[k] = acc / P[r, npar - 1]
 
 
 def delayed(x: np.ndarray, delta: int) -> np.ndarray:
@@ -178,29 +179,35 @@ def simulate_path(
         return y
     trd = np.ascontiguousarray(delayed(tr, delta))
     A, B, c = path.stacked()
-    theta_t = np.ascontiguousarray(np.hstack([c[:, None], A, B]).T)
+    nm = len(path.models)
+    # theta[h] = [c, a.., b.., 1]: one matrix product blends every parameter and the total
+    theta = np.hstack([c[:, None], A, B, np.ones((nm, 1))])
     ny = A.shape[1]
     if weights is not None:
         weights = np.asarray(weights, dtype=float)
-        if weights.shape != (n, len(path.models)):
-            raise DataError(f"weights must have shape {(n, len(path.models))}, got {weights.shape}")
+        if weights.shape != (n, nm):
+            raise DataError(f"weights must have shape {(n, nm)}, got {weights.shape}")
     else:
         cn, isn, ct, isa, isb = _validity_arrays(path)
-        buf = np.empty((min(n, _CHUNK), len(path.models)))
+        wbuf = np.empty((nm, min(n, _CHUNK)))
+        top = np.empty(min(n, _CHUNK))
+    pbuf = np.empty((min(n, _CHUNK), theta.shape[1]))
     y0 = 0.0
     for k0 in range(0, n, _CHUNK):
         k1 = min(n, k0 + _CHUNK)
+        m = k1 - k0
         if weights is None:
-            w = buf[: k1 - k0]
-            _log_weights(ne[k0:k1], trd[k0:k1], cn, isn, ct, isa, isb, w)
+            w = wbuf if m == wbuf.shape[1] else np.empty((nm, m))
+            _log_weights(ne[k0:k1], trd[k0:k1], cn, isn, ct, isa, isb, w, top)
             np.exp(w, out=w)
+            w = w.T
         else:
-            w = np.ascontiguousarray(weights[k0:k1])
+            w = weights[k0:k1]
+        P = np.matmul(w, theta, out=pbuf[:m])
         if k0 == 0:
-            w0 = w[0] / w[0].sum()
-            abar, bbar, cbar = w0 @ A, w0 @ B, w0 @ c
-            y0 = float((bbar.sum() * u[0] + cbar) / (1.0 + abar.sum()))
-        _blended_recursion(w, theta_t, ny, u, y, k0, y0, u[0])
+            par = P[0] / P[0, -1]
+            y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
+        _blended_recursion(P, ny, u, y, k0, y0, u[0])
     return y
 
 
@@ -271,8 +278,11 @@ def simulate(
     return Simulation(ma_s=ma, mf_s=mf, lambda_s=lam)
 
 
-def simulate_table(network: Network, table: Table) -> pd.DataFrame:
-    """Simulate every experiment of a signal table; returns it with ``ma_s, mf_s, lambda_s``.
+def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
+    """Simulate every experiment of a signal table and add ``ma_s, mf_s, lambda_s``.
+
+    Returns the table's data with the three columns added: a DataFrame for a :class:`Table`,
+    an Arrow table for an :class:`ArrowTable` (no pandas round trip for large files).
 
     Raises
     ------
@@ -283,11 +293,13 @@ def simulate_table(network: Network, table: Table) -> pd.DataFrame:
     ModelError
         The table's time step is not the model's sample time.
     """
-    require_columns(table, ("time", "ne", "tr", "fp"), finite=True)
-    frame = table.frame
-    cols = {c: frame[c].to_numpy(dtype=float) for c in ("time", "ne", "tr", "fp")}
-    out = {name: np.full(len(frame), np.nan) for name in ("ma_s", "mf_s", "lambda_s")}
-    for key, rows in experiment_rows(frame):
+    cols = {c: table.numeric(c, finite=True) for c in ("time", "ne", "tr", "fp")}
+    n = cols["time"].size
+    keys = None
+    if "op" in table.columns and "path" in table.columns:
+        keys = np.char.add(np.char.add(table.strings("op"), "/"), table.strings("path"))
+    out = {name: np.full(n, np.nan) for name in ("ma_s", "mf_s", "lambda_s")}
+    for key, rows in experiment_rows_of_keys(keys):
         where = table.source if key is None else f"{table.source} ({key})"
         part = {c: (v if rows is None else v[rows]) for c, v in cols.items()}
         step = time_step(part["time"], where)
@@ -304,4 +316,4 @@ def simulate_table(network: Network, table: Table) -> pd.DataFrame:
                     out[name] = value
                 else:
                     target[rows] = value
-    return frame.assign(**out)
+    return table.with_columns(out)

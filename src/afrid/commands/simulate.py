@@ -31,8 +31,8 @@ def command(model_path: str, input_path: str, output: str) -> None:
     from ..simulate import simulate_table
 
     network = read_network(model_path)
-    table = read_table(input_path, kind=("signals",))
-    frame = simulate_table(network, table)
-    write_table(frame, output, kind="signals",
-                meta={**dict(table.meta), "kind": "signals", "simulated_with": model_path})
-    info(f"simulated {len(frame)} samples with {model_path} -> {output}")
+    table = read_table(input_path, kind=("signals",), arrow=True)
+    data = simulate_table(network, table)
+    write_table(data, output, kind="signals", meta={**dict(table.meta),
+                                                     "simulated_with": model_path})
+    info(f"simulated {data.num_rows} samples with {model_path} -> {output}")

@@ -1,0 +1,5 @@
+"""``python -m afrid``: the command line."""
+
+from .cli import main
+
+main()
