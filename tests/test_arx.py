@@ -395,8 +395,8 @@ def test_fit_refuses_validation_of_another_operating_point():
     [
         ({"op": "OP2"}, SchemaError, "holds no OP2/air experiment"),
         ({"path": "fuel"}, SchemaError, "holds no OP1/fuel experiment"),
-        ({"nan": "ma"}, DataError, "column 'ma' of OP1/air has 1 NaN .* row 5"),
-        ({"time": True}, DataError, "time axis of OP1/air is not strictly increasing"),
+        ({"nan": "ma"}, DataError, r"\(OP1/air\): column 'ma' has 1 NaN .* row 5"),
+        ({"time": True}, DataError, r"\(OP1/air\): (decreasing|repeated|non-uniform) time"),
         ({"meta": True}, SchemaError, "no 'experiments' metadata"),
     ],
 )

@@ -83,7 +83,7 @@ def _bad_inputs(tmp_path, paper_file):
     cases["nan"] = (nan, "column 'tr' has 1 NaN .* row 17")
     nonuni = good.copy()
     nonuni.loc[50:, "time"] += 0.05
-    cases["non-uniform"] = (nonuni, "not uniform")
+    cases["non-uniform"] = (nonuni, "non-uniform time")
     slow = inputs(dt=0.001)
     cases["wrong rate"] = (slow, "model's sample time is 0.1")
     return cases

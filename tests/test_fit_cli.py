@@ -148,7 +148,7 @@ def _write(tmp_path, frame, meta=None, name="bad.parquet"):
         ("long delay", r"--delay 0:6000 reach back 6004 samples.*shorten --delay"),
         ("long delay val", r"longer than the validation part \(--val-fraction 0.01\)"),
         ("val other op", r"val.parquet: holds no OP1/air experiment"),
-        ("nan", r"bad.parquet: column 'tr' of OP1/air has 1 NaN"),
+        ("nan", r"bad.parquet \(OP1/air\): column 'tr' has 1 NaN"),
         ("constant input", r"bad.parquet \(OP1/air, input 'tr', output 'ma'\): the input is "
                            "constant"),
         ("not signals", r"is a 'local-model' file, expected 'signals'"),

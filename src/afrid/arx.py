@@ -32,6 +32,7 @@ from scipy.signal import lfilter, lfiltic
 from .errors import DataError, IdentificationError, SchemaError
 from .files import Table
 from .model import PATH_SIGNALS, PATHS, LocalARX
+from .signals import time_step
 
 __all__ = [
     "DEFAULT_REL_TOL",
@@ -783,33 +784,22 @@ def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
             raise SchemaError(f"{src}: the steady state of {key} lacks {k!r}")
         values[k] = _as_float(steady[k], f"{src}: experiments[{key!r}][{k!r}]")
     u_col, y_col = PATH_SIGNALS[path]
+    part = Table(frame=frame, meta=table.meta, source=f"{src} ({key})")
     for col in ("time", u_col, y_col):
-        if col not in frame.columns:
-            have = ", ".join(map(str, frame.columns))
-            raise SchemaError(f"{src}: column {col!r} is missing (columns: {have})")
-        if not pd.api.types.is_numeric_dtype(frame[col].dtype):
-            raise SchemaError(f"{src}: column {col!r} must be numeric, got {frame[col].dtype}")
-        arr = frame[col].to_numpy(dtype=float)
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            raise DataError(
-                f"{src}: column {col!r} of {key} has {int(bad.sum())} NaN or infinite "
-                f"value(s), the first at row {row} of the experiment; fill or cut them first"
-            )
+        part.numeric(col, finite=True)
     time = frame["time"].to_numpy(dtype=float)
     if time.size < 2:
         raise DataError(f"{src}: {key} has {time.size} sample(s); a fit needs a record")
-    step = np.diff(time)
+    ts = time_step(time, f"{src} ({key})")
     ts_meta = table.meta.get("sample_time")
-    ts = float(np.median(step)) if ts_meta is None else _as_float(
-        ts_meta, f"{src}: metadata 'sample_time'"
-    )
-    if ts <= 0 or not np.all(np.abs(step - ts) <= 1e-6 * ts + 1e-9):
-        raise DataError(
-            f"{src}: the time axis of {key} is not strictly increasing with the uniform step "
-            f"{ts:g} s; preprocess the log with 'afrid preprocess'"
-        )
+    if ts_meta is not None:
+        declared = _as_float(ts_meta, f"{src}: metadata 'sample_time'")
+        if not math.isclose(ts, declared, rel_tol=1e-6):
+            raise DataError(
+                f"{src}: the time step of {key} is {ts:g} s but the metadata says sample_time "
+                f"{declared:g} s; preprocess the log again with 'afrid preprocess'"
+            )
+        ts = declared  # the exact value, not the mean of rounded time stamps
     return Experiment(
         op=op, path=path, u=frame[u_col].to_numpy(dtype=float),
         y=frame[y_col].to_numpy(dtype=float), u_e=values[u_key], y_e=values[y_key],

@@ -33,6 +33,7 @@ import pandas as pd
 from .errors import DataError, SchemaError
 from .excitation import engine_timing
 from .model import LTH
+from .signals import time_step
 
 __all__ = [
     "AntiAliasFilter",
@@ -227,36 +228,8 @@ def _column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
 
 
 def _check_time(time: np.ndarray, source: str) -> float:
-    if time.size < 2:
-        raise DataError(f"{source}: needs at least two samples, got {time.size}")
-    bad = ~np.isfinite(time)
-    if bad.any():
-        raise DataError(
-            f"{source}: column 'time' has NaN or infinite values (first at row "
-            f"{int(np.flatnonzero(bad)[0])}); time stamps cannot be repaired, cut the log"
-        )
-    dt = np.diff(time)
-    step = float(np.median(dt))
-    if step <= 0:
-        raise DataError(f"{source}: time must increase, got a median interval of {step:g} s")
-    nonpos = dt <= 0
-    if nonpos.any():
-        i = int(np.flatnonzero(nonpos)[0])
-        what = "repeated" if dt[i] == 0 else "decreasing"
-        raise DataError(
-            f"{source}: {what} time stamps at row {i + 1} (time {time[i + 1]:.6g} s after "
-            f"{time[i]:.6g} s); drop duplicate rows, or, for stacked experiments, add the "
-            "'op' and 'path' columns"
-        )
-    dev = np.abs(dt - step)
-    worst = int(np.argmax(dev))
-    if dev[worst] > 1e-3 * step:
-        raise DataError(
-            f"{source}: non-uniform time: interval {dt[worst]:.6g} s at row {worst + 1}, the "
-            f"median is {step:.6g} s; resample the log to a uniform grid first (e.g. afrid "
-            "import --rate)"
-        )
-    return (time.size - 1) / (time[-1] - time[0])
+    """The sample rate [Hz] of a raw log's time axis (stamps may jitter by 0.1 %)."""
+    return 1.0 / time_step(time, source, rtol=1e-3)
 
 
 def _repair_gaps(x: np.ndarray, name: str, rate: float, max_gap: float, source: str):
