@@ -107,6 +107,8 @@ def plot_validation(
         ax.plot(frame["time"], frame["lambda"], lw=0.8, label="measured")
         ax.plot(frame["time"], frame["lambda_s"], lw=0.8, label="simulated")
         ax.set_title(f"{key}: fit {metrics['fit_percent']:.1f} %", fontsize=9)
+        ax.set_xlabel("time [s]", fontsize=7)
+        ax.set_ylabel("lambda [-]", fontsize=7)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
     for ax in list(axes.flat)[n:]:
