@@ -141,6 +141,7 @@ def simulate_path(
     delta: int,
     *,
     weights: np.ndarray | None = None,
+    check: bool = True,
 ) -> np.ndarray:
     """Free-run simulation of one path's network (Eq. 9).
 
@@ -156,6 +157,8 @@ def simulate_path(
         Throttle delay of the operating point, samples.
     weights
         Precomputed normalised weights ``(N, nM)`` (from :func:`path_weights`).
+    check
+        Check lengths and finiteness of the inputs (callers that checked already skip it).
 
     Returns
     -------
@@ -173,7 +176,7 @@ def simulate_path(
     u = np.ascontiguousarray(u, dtype=float)
     ne = np.ascontiguousarray(ne, dtype=float)
     tr = np.asarray(tr, dtype=float)
-    n = _check_inputs(u=u, ne=ne, tr=tr)
+    n = _check_inputs(u=u, ne=ne, tr=tr) if check else u.size
     y = np.empty(n)
     if n == 0:
         return y
@@ -240,6 +243,7 @@ def simulate(
     *,
     ma_fixed: float | None = None,
     mf_fixed: float | None = None,
+    check: bool = True,
 ) -> Simulation:
     """Simulate both paths and lambda = ma_s / (Lth mf_s) (Eq. 12).
 
@@ -250,7 +254,8 @@ def simulate(
     ne = np.asarray(ne, dtype=float)
     tr = np.asarray(tr, dtype=float)
     fp = np.asarray(fp, dtype=float)
-    _check_inputs(ne=ne, tr=tr, fp=fp)
+    if check:
+        _check_inputs(ne=ne, tr=tr, fp=fp)
     jobs = {}
     if network.air is not None:
         jobs["air"] = (network.air, tr)
@@ -259,7 +264,7 @@ def simulate(
 
     def run(name: str) -> np.ndarray:
         path, u = jobs[name]
-        return simulate_path(path, u, ne, tr, network.delta)
+        return simulate_path(path, u, ne, tr, network.delta, check=False)
 
     if len(jobs) == 2 and ne.size >= _PARALLEL_MIN:
         # the kernels release the GIL: the two paths are independent, so use two cores
@@ -308,7 +313,7 @@ def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
                 f"{where}: the time step is {step:.6g} s but the model's sample time is "
                 f"{network.sample_time:.6g} s; resample the input (afrid preprocess) first"
             )
-        sim = simulate(network, part["ne"], part["tr"], part["fp"])
+        sim = simulate(network, part["ne"], part["tr"], part["fp"], check=False)
         for name, target in out.items():
             value = getattr(sim, name)
             if value is not None:
