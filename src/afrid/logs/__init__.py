@@ -7,8 +7,8 @@ marks gaps and engine-off stretches in a ``segment`` column. See ``docs/real-log
 Examples
 --------
 >>> from afrid.logs import read_log, to_signals
->>> table = to_signals([read_log("tests/data/mlg/long.mlg")], keep="MAP,Gego")  # doctest: +SKIP
->>> table.frame.columns.tolist()  # doctest: +SKIP
+>>> table = to_signals([read_log("tests/data/mlg/long.mlg")], keep="MAP,Gego")
+>>> table.frame.columns.tolist()
 ['time', 'ne', 'tr', 'fp', 'lambda', 'MAP', 'Gego', 'segment']
 """
 

@@ -111,8 +111,8 @@ def read_mlg(path: str | os.PathLike | None = None, *, data: bytes | None = None
 
     Examples
     --------
-    >>> log = read_mlg("tests/data/mlg/short.mlg")  # doctest: +SKIP
-    >>> log.n_records, log.physical("RPM")[:2]  # doctest: +SKIP
+    >>> log = read_mlg("tests/data/mlg/short.mlg")
+    >>> log.n_records, log.physical("RPM")[:2]
     (66, array([431., 431.]))
     """
     if data is None:
