@@ -8,13 +8,17 @@ against a reference decoding bit for bit, and the physical value is computed in 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Channel", "Marker", "RawLog"]
+from ..errors import LogFormatError
+
+__all__ = ["Channel", "Marker", "RawLog", "read_log_bytes"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -171,3 +175,13 @@ class RawLog:
         if c.transform == 0.0 and c.scale == 1.0:
             return values
         return (values + c.transform) * c.scale
+
+
+def read_log_bytes(path: str | os.PathLike, name: str | None = None) -> tuple[bytes, str]:
+    """The bytes of a log file and the name used for it in messages."""
+    p = Path(path)
+    name = name or p.name
+    try:
+        return p.read_bytes(), name
+    except OSError as exc:
+        raise LogFormatError(f"{name}: cannot be read ({exc.strerror or exc})") from exc

@@ -25,12 +25,11 @@ import os
 import re
 import warnings
 from datetime import UTC, datetime
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import LogFormatError
-from .base import Channel, Marker, RawLog
+from .base import Channel, Marker, RawLog, read_log_bytes
 
 __all__ = ["read_mlg", "MAGIC", "FIELD_TYPES"]
 
@@ -118,12 +117,7 @@ def read_mlg(path: str | os.PathLike | None = None, *, data: bytes | None = None
     if data is None:
         if path is None:
             raise TypeError("read_mlg needs a path or data")
-        p = Path(path)
-        name = name or p.name
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise LogFormatError(f"{name}: cannot be read ({exc.strerror or exc})") from exc
+        data, name = read_log_bytes(path, name)
     name = name or "<bytes>"
     buf = np.frombuffer(data, dtype=np.uint8)
     size = len(data)

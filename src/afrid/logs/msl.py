@@ -14,13 +14,12 @@ from __future__ import annotations
 import io
 import os
 import re
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..errors import LogFormatError
-from .base import Channel, Marker, RawLog
+from .base import Channel, Marker, RawLog, read_log_bytes
 
 __all__ = ["read_text_log"]
 
@@ -59,12 +58,7 @@ def read_text_log(path: str | os.PathLike | None = None, *, text: str | None = N
     if text is None:
         if path is None:
             raise TypeError("read_text_log needs a path or text")
-        p = Path(path)
-        name = name or p.name
-        try:
-            raw = p.read_bytes()
-        except OSError as exc:
-            raise LogFormatError(f"{name}: cannot be read ({exc.strerror or exc})") from exc
+        raw, name = read_log_bytes(path, name)
         try:
             text = raw.decode("utf-8")
         except UnicodeDecodeError:
