@@ -4,7 +4,7 @@ A raw log (``time, ne, tr, fp, lambda`` and optionally ``maf`` at e.g. 1 kHz) be
 signal table of SPEC.md at the model sample time ``T``:
 
 - measured channels (``ne``, ``lambda``, ``maf``) pass a linear-phase FIR low-pass (Kaiser
-  window, passband flat to ``0.3 / T``, >= 60 dB from ``0.5 / T``: 3 Hz and 5 Hz at
+  window, passband flat to ``0.4 / T``, >= 60 dB from ``0.6 / T``: 4 Hz and 6 Hz at
   T = 0.1 s) applied centred, i.e. with zero phase, and are sampled at ``t0 + kT``;
 - held commands (``tr``, ``fp``) are averaged over each sample interval ``[kT, (k+1)T)``: the
   inverse of the zero-order hold, which returns a command held between clock edges exactly;
@@ -115,9 +115,10 @@ def antialias_filter(
 ) -> AntiAliasFilter:
     """The anti-alias filter for down-sampling from ``rate`` [Hz] to ``sample_time`` [s].
 
-    Defaults: passband edge ``0.3 / T`` (3 Hz at T = 0.1 s), stopband edge ``0.5 / T`` (the
-    model rate's Nyquist frequency, 5 Hz), ``attenuation_db`` = 60 dB in the stopband (the
-    Kaiser design's passband ripple is then 0.1 %, 0.009 dB).
+    Defaults: passband edge ``0.4 / T`` (4 Hz at T = 0.1 s), stopband edge ``0.6 / T``
+    (6 Hz), the transition straddling the model rate's Nyquist frequency (5 Hz; why:
+    docs/preprocess.md), ``attenuation_db`` = 60 dB in the stopband (the Kaiser design's
+    passband ripple is then 0.1 %, 0.009 dB).
 
     Raises
     ------
