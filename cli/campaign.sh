@@ -54,8 +54,12 @@ afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet \
 afrid validate --model "$OUT/network-local.parquet" "$DATA"/validation/*.parquet \
     -o "$OUT/metrics-local.parquet" --plot-dir "$OUT/plots/local" 2>/dev/null
 
-echo "== inspect the identified network" >&2
+echo "== inspect the identified network; the paper's scenarios (Fig. 13 / 14) through it" >&2
 afrid inspect "$OUT/network.parquet" --plot "$OUT/plots/network" 2> "$OUT/network.txt"
+for sc in fig13 fig14; do
+    afrid scenario "$sc" --model "$OUT/network.parquet" --compare paper \
+        --plot "$OUT/plots/$sc-identified.png" -o "$OUT/$sc-identified.parquet" 2>/dev/null
+done
 
 elapsed=$(python3 -c "import time; print(f'{time.time() - $start:.1f}')")
 echo "== report" >&2
@@ -66,5 +70,6 @@ afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
     --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
     --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
     --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
+    --figure plots/fig13-identified.png --figure plots/fig14-identified.png \
     -o "$OUT/report.md"
 echo "campaign: report $OUT/report.md, plots in $OUT/plots/ (${elapsed} s to the report)" >&2

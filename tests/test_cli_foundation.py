@@ -162,3 +162,18 @@ def test_scenarios(tmp_path, runner):
     assert runner.invoke(main, ["scenario", "fig14", "-o", str(out14)]).exit_code == 0
     f14 = read_table(out14).frame
     assert 0.0095 < f14["mf_s"].min() and f14["mf_s"].max() < 0.0150  # Fig. 14: 0.010-0.014
+
+
+def test_scenario_compare_overlays_another_model(tmp_path, runner, paper_file):
+    png = tmp_path / "f14.png"
+    out = tmp_path / "f14.parquet"
+    res = runner.invoke(main, ["scenario", "fig14", "--model", str(paper_file), "--compare",
+                               "paper", "--plot", str(png), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert png.stat().st_size > 10_000
+    # the file holds the --model response: the published model written to a file and the
+    # built-in one give the same outputs
+    f = read_table(out).frame
+    ref = simulate(published_network(), f["ne"].to_numpy(), f["tr"].to_numpy(),
+                   f["fp"].to_numpy())
+    assert f["mf_s"].to_numpy() == pytest.approx(ref.mf_s, rel=1e-12)

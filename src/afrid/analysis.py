@@ -103,5 +103,5 @@ def scenario(name: str, sample_time: float = 0.1) -> pd.DataFrame:
 
 SCENARIOS = {
     "fig13": "throttle steps 2-10 % with speed 1000-2000 1/min over 200 s (Fig. 13)",
-    "fig14": "pulse width steps 3-5 ms at 1500 1/min over 60 s (Fig. 14)",
+    "fig14": "pulse width steps 3.5-5 ms at 1500 1/min over 60 s (Fig. 14)",
 }

@@ -76,15 +76,25 @@ def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
     os.replace(f"{out}.tmp.png", out)
 
 
-def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "") -> None:
-    """Inputs and simulated outputs of a scenario (as the paper's Fig. 13 / 14)."""
+def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "",
+                  reference: pd.DataFrame | None = None, labels: tuple[str, str] = ("", "")
+                  ) -> None:
+    """Inputs and simulated outputs of a scenario (as the paper's Fig. 13 / 14).
+
+    ``reference`` (the same scenario through another model) is drawn dashed over the outputs;
+    ``labels`` name the two models in the legend.
+    """
     cols = [c for c in ("ne", "tr", "fp", "ma_s", "mf_s", "lambda_s") if c in frame]
     fig, axes = plt.subplots(len(cols), 1, figsize=(8, 1.6 * len(cols)), sharex=True)
-    labels = {"ne": "ne [1/min]", "tr": "tr [%]", "fp": "fp [ms]", "ma_s": "ma_s [g/cyl]",
-              "mf_s": "mf_s [g/cyl]", "lambda_s": "lambda_s [-]"}
+    names = {"ne": "ne [1/min]", "tr": "tr [%]", "fp": "fp [ms]", "ma_s": "ma_s [g/cyl]",
+             "mf_s": "mf_s [g/cyl]", "lambda_s": "lambda_s [-]"}
     for ax, col in zip(np.atleast_1d(axes), cols, strict=True):
-        ax.plot(frame["time"], frame[col], lw=1)
-        ax.set_ylabel(labels[col], fontsize=8)
+        ax.plot(frame["time"], frame[col], lw=1, label=labels[0] or None)
+        if reference is not None and col.endswith("_s") and col in reference:
+            ax.plot(reference["time"], reference[col], "--", lw=1, label=labels[1] or None)
+            if labels[0]:
+                ax.legend(fontsize=7, loc="upper right")
+        ax.set_ylabel(names[col], fontsize=8)
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[-1].set_xlabel("time [s]")
     if title:
