@@ -147,3 +147,17 @@ def test_time_varying_two_models_blend_midway():
     p = PathNetwork(path="air", models=(m1, m2), validities=tuple(v))
     y = simulate_path(p, np.ones(50), np.full(50, 1500.0), np.full(50, 5.0), 0)
     assert y[-1] == pytest.approx(3.0, rel=1e-12)
+
+
+def test_blended_parameters_are_the_weighted_sums(rng):
+    from afrid.simulate import blended_parameters, path_weights
+
+    net = published_network()
+    ne, tr, _ = random_inputs(rng, 50)
+    w = path_weights(net.air, ne, tr, net.delta)
+    abar, bbar, cbar = blended_parameters(net.air, w)
+    k = 17
+    assert abar[k] == pytest.approx(sum(w[k, h] * m.a for h, m in enumerate(net.air.models)))
+    assert cbar[k] == pytest.approx(sum(w[k, h] * m.c for h, m in enumerate(net.air.models)))
+    b6 = [np.pad(m.b, (0, 6 - m.nb)) for m in net.air.models]
+    assert bbar[k] == pytest.approx(sum(w[k, h] * b for h, b in enumerate(b6)))

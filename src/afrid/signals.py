@@ -9,8 +9,7 @@ import pandas as pd
 
 from .errors import DataError
 
-__all__ = ["time_step", "experiments", "experiment_rows", "experiment_rows_of_keys",
-           "experiment_key"]
+__all__ = ["time_step", "experiments", "experiment_rows", "experiment_rows_of_keys"]
 
 
 def time_step(time: np.ndarray, source: str, *, rtol: float = 1e-6) -> float:
@@ -57,13 +56,6 @@ def time_step(time: np.ndarray, source: str, *, rtol: float = 1e-6) -> float:
             "or afrid import --rate)"
         )
     return step
-
-
-def experiment_key(frame: pd.DataFrame) -> str | None:
-    """``"OP1/air"`` for a one-experiment frame with ``op`` / ``path`` columns, else None."""
-    if "op" in frame.columns and "path" in frame.columns and len(frame):
-        return f"{frame['op'].iloc[0]}/{frame['path'].iloc[0]}"
-    return None
 
 
 def experiments(frame: pd.DataFrame) -> Iterator[tuple[str | None, pd.DataFrame]]:
