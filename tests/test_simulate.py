@@ -74,7 +74,7 @@ def test_network_equals_plain_loop(rng, fuel_ops):
 
 
 def test_long_record_crosses_chunks(rng):
-    # the kernel works in chunks of 8192 samples: the state must carry across
+    # the kernel works in chunks of 4096 samples: the state must carry across
     net = published_network()
     ne, tr, fp = random_inputs(rng, 20000)
     ref = plain_loop(net.fuel, fp[:9000], ne[:9000], tr[:9000], net.delta)

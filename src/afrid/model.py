@@ -20,7 +20,8 @@ import numpy as np
 
 from .errors import ModelError
 
-__all__ = ["LTH", "PATHS", "LocalARX", "Validity", "PathNetwork", "Network", "eq10_offset"]
+__all__ = ["LTH", "PATHS", "PATH_SIGNALS", "LocalARX", "Validity", "PathNetwork", "Network",
+           "eq10_offset"]
 
 LTH = 14.64
 PATHS = ("air", "fuel")
@@ -310,16 +311,13 @@ class PathNetwork:
             B[h, : m.nb] = m.b
         return A, B, np.array([m.c for m in self.models])
 
-    def log_weights_unnormalised(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
-        return np.stack([v.log_rho(ne, tr_delayed) for v in self.validities], axis=-1)
-
     def weights(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
         """Normalised weights ``(..., nM)`` at the given operating points (Eq. 5).
 
         Computed in the log domain with the largest term taken out, so the weights sum to one
         even far outside the grid, where every ``rho`` underflows to zero.
         """
-        logw = self.log_weights_unnormalised(ne, tr_delayed)
+        logw = np.stack([v.log_rho(ne, tr_delayed) for v in self.validities], axis=-1)
         logw -= logw.max(axis=-1, keepdims=True)
         w = np.exp(logw)
         w /= w.sum(axis=-1, keepdims=True)

@@ -2,9 +2,11 @@
 
 At every sample the local models' parameters are blended by the normalised validity weights
 at the operating point ``phi(k) = [ne(k), tr(k - delta)]``, and the blended ARX recursion is
-advanced one step. Blending is vectorised over the whole record (one matrix product per
-parameter block); the recursion, which cannot be vectorised because each output feeds the
-next, runs in a small compiled kernel (numba, see docs/dependencies.md).
+advanced one step. The record is processed in chunks of 4096 samples: a compiled kernel
+computes the log-validities, numpy's vectorised ``exp`` turns them into weights, one matrix
+product blends every parameter and the total weight, and the recursion, which cannot be
+vectorised because each output feeds the next, runs in a second small compiled kernel
+(numba, see docs/dependencies.md).
 
 Initial state (SPEC.md): inputs before k = 0 equal their value at k = 0; outputs before k = 0
 equal the steady state of the model frozen at the first sample; ``tr(k - delta)`` for

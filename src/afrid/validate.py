@@ -7,7 +7,7 @@ single-path experiments). Metrics compare measured and simulated lambda.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -107,10 +107,12 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
         pnet = network.path(path)
         # the other path is held at the experiment's steady mass, as in the paper
         if path == "air":
-            sim = simulate(_one_path(network, "air"), ne, tr, fp, mf_fixed=float(ss["mf_e"]))
+            sim = simulate(_one_path(network, "air"), ne, tr, fp, mf_fixed=float(ss["mf_e"]),
+                           check=False)
             mass = sim.ma_s
         else:
-            sim = simulate(_one_path(network, "fuel"), ne, tr, fp, ma_fixed=float(ss["ma_e"]))
+            sim = simulate(_one_path(network, "fuel"), ne, tr, fp, ma_fixed=float(ss["ma_e"]),
+                           check=False)
             mass = sim.mf_s
         lam = part["lambda"].to_numpy(dtype=float)
         m = metrics(lam, sim.lambda_s)
@@ -122,8 +124,6 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
 
 
 def _one_path(network: Network, path: str) -> Network:
-    from dataclasses import replace
-
     return replace(network, air=network.air if path == "air" else None,
                    fuel=network.fuel if path == "fuel" else None)
 

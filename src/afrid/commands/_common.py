@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 
 import click
 
-__all__ = ["handle_errors", "output_option", "info", "parse_range", "F"]
+__all__ = ["handle_errors", "output_option", "info", "refuse_terminal_stdout", "parse_range"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -60,13 +60,9 @@ def info(message: str) -> None:
     click.echo(message, err=True)
 
 
-def stdout_is_terminal() -> bool:
-    return sys.stdout.isatty()
-
-
 def refuse_terminal_stdout(output: str) -> None:
     """Refuse to write binary Parquet to a terminal."""
-    if output == "-" and stdout_is_terminal():
+    if output == "-" and sys.stdout.isatty():
         raise click.UsageError("refusing to write Parquet to a terminal; give -o FILE or pipe it")
 
 
