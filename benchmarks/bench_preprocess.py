@@ -21,15 +21,20 @@ import time
 import tracemalloc
 
 from afrid.bench import BenchConfig, run_bench
-from afrid.excitation import design_prbs, engine_timing, excitation_frame
+from afrid.excitation import design_prbs, excitation_frame
 from afrid.files import read_table, write_table
+from afrid.paper import bench_engine
 from afrid.preprocess import preprocess
+from afrid.timing import engine_timing
+
+ENGINE = bench_engine()
 
 
 def make_log():
     d = design_prbs(timing=engine_timing(1000), signal="tr", levels=(3.71, 4.11), order=12,
-                    clock_multiple=3, lead=10, periods=3590 / (4095 * 0.3))
-    return run_bench(excitation_frame(d), op="OP1", config=BenchConfig(seed=1)).frame
+                    n_r=3, lead=10, periods=3590 / (4095 * 0.3))
+    return run_bench(excitation_frame(d), network=ENGINE, op="OP1",
+                     config=BenchConfig(seed=1)).frame
 
 
 def measure(label, func, input_bytes):

@@ -8,11 +8,8 @@ import pytest
 from scipy.signal import lfilter, max_len_seq
 
 from afrid.arx import (
-    Experiment,
     choose_structure,
     estimate_arx,
-    experiment_from_table,
-    fit_local_model,
     predict_one_step,
     regressors,
     search_structure,
@@ -20,6 +17,7 @@ from afrid.arx import (
 )
 from afrid.errors import DataError, IdentificationError, SchemaError
 from afrid.files import Table
+from afrid.fit import Experiment, experiment_from_table, fit_local_model
 
 # y(k) = 1.5 y(k-1) - 0.6 y(k-2) + 0.2 u(k-3) + 0.5 u(k-4) + e(k): ny = 2, nu = 2, d = 2
 A_TRUE = np.array([-1.5, 0.6])

@@ -9,16 +9,19 @@ from click.testing import CliRunner
 from afrid.bench import (
     BenchConfig,
     bandlimited_interpolate,
-    bench_engine,
     operating_point,
     run_bench,
     small_signal_response,
 )
 from afrid.cli import main
 from afrid.errors import DesignError, ModelError
-from afrid.excitation import design_prbs, engine_timing, excitation_frame
+from afrid.excitation import design_prbs, excitation_frame
 from afrid.files import read_table, write_table
+from afrid.paper import BENCH_ENGINE, bench_engine
 from afrid.simulate import path_weights
+from afrid.timing import engine_timing
+
+ENGINE = bench_engine()
 
 QUIET = BenchConfig(noise_lambda=0, noise_maf=0, noise_ne=0, ripple_lambda=0, ripple_bank=0,
                     pulsation_maf=0)
@@ -26,15 +29,15 @@ QUIET = BenchConfig(noise_lambda=0, noise_maf=0, noise_ne=0, ripple_lambda=0, ri
 
 def _design(path="air", ne=1000.0, center=3.91, amp=0.2, n_r=3, order=7, seed=None):
     return design_prbs(timing=engine_timing(ne), signal="tr" if path == "air" else "fp",
-                       levels=(center - amp, center + amp), order=order, clock_multiple=n_r,
+                       levels=(center - amp, center + amp), order=order, n_r=n_r,
                        lead=10, seed=seed)
 
 
 @pytest.fixture(scope="module")
 def air_run():
     d = _design()
-    return d, run_bench(excitation_frame(d), op="OP1", excitation_meta=d.to_meta(),
-                        config=BenchConfig(seed=4))
+    return d, run_bench(excitation_frame(d), network=ENGINE, engine_name=BENCH_ENGINE, op="OP1",
+                        excitation_meta=d.to_meta(), config=BenchConfig(seed=4))
 
 
 def test_interpolation_is_exact_at_samples_and_band_limited(rng):
@@ -105,16 +108,16 @@ def test_sensor_effects(air_run):
 def test_reproducible_by_seed():
     d = _design(order=5)
     exc = excitation_frame(d)
-    a = run_bench(exc, op="OP1", config=BenchConfig(seed=7)).frame
-    b = run_bench(exc, op="OP1", config=BenchConfig(seed=7)).frame
-    c = run_bench(exc, op="OP1", config=BenchConfig(seed=8)).frame
+    a = run_bench(exc, network=ENGINE, op="OP1", config=BenchConfig(seed=7)).frame
+    b = run_bench(exc, network=ENGINE, op="OP1", config=BenchConfig(seed=7)).frame
+    c = run_bench(exc, network=ENGINE, op="OP1", config=BenchConfig(seed=8)).frame
     assert a.equals(b)
     assert not np.array_equal(a["lambda"], c["lambda"])
 
 
 def test_fuel_path_holds_throttle_and_mass():
     d = _design("fuel", ne=1500, center=3.7431, amp=0.25, n_r=2)
-    run = run_bench(excitation_frame(d), op="OP4", config=QUIET)
+    run = run_bench(excitation_frame(d), network=ENGINE, op="OP4", config=QUIET)
     assert run.meta["path"] == "fuel"
     np.testing.assert_array_equal(run.frame["tr"], 5.725)
     np.testing.assert_allclose(run.truth["ma"], run.point.ma_e, rtol=1e-12)
@@ -127,7 +130,7 @@ def test_fuel_path_holds_throttle_and_mass():
 def test_speed_of_excitation_must_match_op():
     d = _design(ne=1500)
     with pytest.raises(DesignError, match="designed for 1500 1/min but OP1 runs at 1000"):
-        run_bench(excitation_frame(d), op="OP1", excitation_meta=d.to_meta())
+        run_bench(excitation_frame(d), network=ENGINE, op="OP1", excitation_meta=d.to_meta())
 
 
 def test_unknown_op():
@@ -171,7 +174,7 @@ def test_cli_synth_round_trip(tmp_path):
                                     "--seed", "3", "-o", str(out)])
     assert res.exit_code == 0, res.output
     t = read_table(out, kind="signals")
-    direct = run_bench(excitation_frame(d), op="OP1", config=BenchConfig(seed=3))
+    direct = run_bench(excitation_frame(d), network=ENGINE, op="OP1", config=BenchConfig(seed=3))
     np.testing.assert_array_equal(t.frame["lambda"], direct.frame["lambda"])
     assert t.meta["truth"]["lambda_e"] == pytest.approx(direct.point.lambda_e)
 

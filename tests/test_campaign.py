@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afrid.arx import experiment_from_table, fit_local_model
 from afrid.assemble import assemble_network
-from afrid.bench import bench_engine, small_signal_response
+from afrid.bench import small_signal_response
 from afrid.files import read_table
-from afrid.report import step_error
-from afrid.validate import metrics_frame, validate_table
+from afrid.fit import experiment_from_table, fit_local_model
+from afrid.paper import bench_engine
+from afrid.validate import metrics_frame, step_error, validate_table
 
 DATA = Path(__file__).resolve().parents[1] / "sample_data"
 OPS = [f"OP{i}" for i in range(1, 10)]

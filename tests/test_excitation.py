@@ -12,7 +12,6 @@ from afrid.excitation import (
     PrbsDesign,
     clock_multiple,
     design_prbs,
-    engine_timing,
     excitation_frame,
     excitation_psd,
     lambda_range,
@@ -22,6 +21,7 @@ from afrid.excitation import (
     prbs_bits,
 )
 from afrid.files import read_table
+from afrid.timing import engine_timing
 
 
 @pytest.mark.parametrize("order", [3, 5, 7, 10])
@@ -114,7 +114,7 @@ def test_levels_from_lambda_band_hold_the_band():
 
 def test_signal_lead_clock_and_levels():
     d = design_prbs(timing=engine_timing(1000), signal="tr", levels=(3.7, 4.1), order=5,
-                    clock_multiple=3, lead=2.05, periods=2, rate=1000)
+                    n_r=3, lead=2.05, periods=2, rate=1000)
     assert d.lead_samples == 21                          # rounded up to whole model samples
     u = model_rate_signal(d)
     assert u.size == 21 + 2 * 31 * 3
@@ -137,7 +137,7 @@ def test_rate_must_be_multiple_of_model_rate():
 def test_psd_has_clock_notch():
     # a PRBS held n_r samples has a null at 1 / T_c (Fig. 10's notch)
     d = design_prbs(timing=engine_timing(1000), signal="tr", levels=(3.7, 4.1), order=10,
-                    clock_multiple=3, periods=4)
+                    n_r=3, periods=4)
     f, p = excitation_psd(model_rate_signal(d), 10.0, nperseg=512)
     notch = p[np.argmin(np.abs(f - 1 / 0.3))]
     assert notch < 1e-2 * p[1:10].mean()

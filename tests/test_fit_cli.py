@@ -14,9 +14,9 @@ import pytest
 from click.testing import CliRunner
 from scipy.signal import lfilter
 
-from afrid.arx import experiment_from_table, fit_local_model
 from afrid.cli import main
 from afrid.files import read_table, write_table
+from afrid.fit import experiment_from_table, fit_local_model
 from afrid.modelfiles import read_local_models
 
 N = 6000

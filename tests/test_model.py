@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from afrid.errors import ModelError
+from afrid.errors import ModelError, PathError
 from afrid.model import LocalARX, Network, PathNetwork, Validity
 
 
@@ -69,7 +69,7 @@ def test_frozen_and_arrays_read_only():
     ],
 )
 def test_local_model_rejects(kw, match):
-    with pytest.raises(ModelError, match=match):
+    with pytest.raises((ModelError, PathError), match=match):
         make(**kw)
 
 

@@ -10,10 +10,14 @@ from click.testing import CliRunner
 from afrid.bench import BenchConfig, bandlimited_interpolate, run_bench
 from afrid.cli import main
 from afrid.errors import DataError, SchemaError
-from afrid.excitation import design_prbs, engine_timing, excitation_frame, model_rate_signal
+from afrid.excitation import design_prbs, excitation_frame, model_rate_signal
 from afrid.files import read_table, write_table
-from afrid.model import LTH
+from afrid.paper import bench_engine
+from afrid.paths import LTH
 from afrid.preprocess import antialias_filter, downsample_held, preprocess
+from afrid.timing import engine_timing
+
+ENGINE = bench_engine()
 
 QUIET = dict(noise_lambda=0, noise_maf=0, noise_ne=0, ripple_lambda=0, ripple_bank=0,
              pulsation_maf=0)
@@ -29,9 +33,10 @@ def _run(op="OP1", path="air", order=8, seed=0, **cfg):
     ne, tr, fp = POINTS[op]
     center, amp, n_r = (tr, 0.2, 3) if path == "air" else (fp, 0.25, 2)
     d = design_prbs(timing=engine_timing(ne), signal="tr" if path == "air" else "fp",
-                    levels=(center - amp, center + amp), order=order, clock_multiple=n_r,
+                    levels=(center - amp, center + amp), order=order, n_r=n_r,
                     lead=10)
-    return run_bench(excitation_frame(d), op=op, config=BenchConfig(seed=seed, **cfg))
+    return run_bench(excitation_frame(d), network=ENGINE, op=op,
+                     config=BenchConfig(seed=seed, **cfg))
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +109,7 @@ def test_processing_error_alone_is_small_at_every_point(op, path):
 def test_pure_delay_survives_sample_for_sample(delay):
     # a held command and an output that is the same sequence delayed by `delay` model samples
     d = design_prbs(timing=engine_timing(1000), signal="tr", levels=(3.7, 4.1), order=7,
-                    clock_multiple=3, lead=3)
+                    n_r=3, lead=3)
     u = model_rate_signal(d)
     y = np.r_[np.full(delay, u[0]), u[: u.size - delay]]
     lam = 1.0 + 0.1 * (bandlimited_interpolate(y, 100) - 3.9)

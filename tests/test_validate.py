@@ -106,7 +106,8 @@ def test_cli_validate_and_report(tmp_path):
     # the gain error in the report against an independent computation: the published OP1
     # model against the bench engine's small-signal gain, which differs from the model's own
     # because the neighbours keep about 8 % of the weight at OP1
-    from afrid.bench import bench_engine, small_signal_response
+    from afrid.bench import small_signal_response
+    from afrid.paper import bench_engine
 
     true = small_signal_response(bench_engine(), "OP1", "air", n=400).gain
     pub = next(x for x in published_models() if x.path == "air" and x.op == "OP1")

@@ -30,36 +30,22 @@ import numpy as np
 import pandas as pd
 
 from .errors import DataError, DesignError, ModelError
-from .excitation import SIGNALS, engine_timing
 from .model import Network, PathNetwork
+from .paths import EXCITATION_SIGNALS, path_spec
 from .simulate import simulate, simulate_path
+from .timing import EngineTiming, engine_timing
+from .validators import RTOL, non_negative, positive, same_time, time_step, whole_ratio
 
 __all__ = [
     "BenchConfig",
     "BenchRun",
     "OperatingPoint",
     "StepResponse",
-    "bench_engine",
     "operating_point",
     "bandlimited_interpolate",
     "run_bench",
     "small_signal_response",
 ]
-
-DEFAULT_ENGINE = "paper-all-fuel"
-
-
-def bench_engine() -> Network:
-    """The default true engine: the published model with all nine fuel-path models.
-
-    Several fuel models share a speed, so an infinite throttle width (Table IV's fuel path)
-    could not tell them apart; the air path's Table IV widths (0.4 %, edges extrapolating) are
-    used for the fuel path too (:func:`afrid.paper.published_network`).
-    """
-    from .paper import ALL_OPS, published_network
-
-    return published_network(fuel_ops=ALL_OPS)
-
 
 @dataclass(frozen=True, kw_only=True)
 class BenchConfig:
@@ -84,18 +70,18 @@ class BenchConfig:
     def __post_init__(self) -> None:
         for name in ("noise_lambda", "noise_maf", "noise_ne", "ripple_lambda", "ripple_bank",
                      "pulsation_maf"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0:
-                raise DesignError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, v)
+            value = non_negative(getattr(self, name), name, error=DesignError)
+            object.__setattr__(self, name, value)
         if self.ripple_lambda + self.ripple_bank >= 0.5:
             raise DesignError("ripple_lambda + ripple_bank must be < 0.5 (relative amplitudes)")
-        rate = float(self.rate)
-        if not math.isfinite(rate) or rate <= 0:
-            raise DesignError(f"rate must be > 0 Hz, got {self.rate!r}")
-        object.__setattr__(self, "rate", rate)
-        engine_timing(1000.0, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
-                      banks=self.banks)
+        object.__setattr__(self, "rate", positive(self.rate, "rate", error=DesignError,
+                                                  unit="Hz"))
+        self.timing(1000.0)  # checks the geometry
+
+    def timing(self, ne: float) -> EngineTiming:
+        """The engine timing of the bench's geometry at speed ``ne``."""
+        return engine_timing(ne, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
+                             banks=self.banks)
 
     def to_meta(self) -> dict[str, Any]:
         return {
@@ -123,9 +109,7 @@ class OperatingPoint:
                 "ma_e": self.ma_e, "mf_e": self.mf_e, "lambda_e": self.lambda_e}
 
 
-def _find(path: PathNetwork | None, op: str):
-    if path is None:
-        return None
+def _find(path: PathNetwork, op: str):
     return next((m for m in path.models if m.op == op), None)
 
 
@@ -198,9 +182,9 @@ class StepResponse:
 
 
 def small_signal_response(
-    network: Network | None = None,
-    op: str = "OP1",
-    path: str = "air",
+    network: Network,
+    op: str,
+    path: str,
     *,
     step: float | None = None,
     n: int = 200,
@@ -210,7 +194,7 @@ def small_signal_response(
     Parameters
     ----------
     network
-        The true engine (default :func:`bench_engine`).
+        The true engine (the campaign's: :func:`afrid.paper.bench_engine`).
     op, path
         Operating point and path (``"air"``: throttle step; ``"fuel"``: pulse-width step).
     step
@@ -221,13 +205,13 @@ def small_signal_response(
 
     Examples
     --------
-    >>> r = small_signal_response(op="OP1", path="air")
+    >>> from afrid.paper import bench_engine
+    >>> r = small_signal_response(bench_engine(), "OP1", "air")
     >>> bool(0.02 < r.gain < 0.04)
     True
     """
-    net = bench_engine() if network is None else network
-    if path not in SIGNALS.values():
-        raise ModelError(f"path must be 'air' or 'fuel', got {path!r}")
+    net = network
+    path_spec(path)
     point = operating_point(net, op)
     if step is None:
         step = 0.01 if path == "air" else 0.001
@@ -295,15 +279,10 @@ class BenchRun:
 def _excitation_command(exc: pd.DataFrame, signal: str, sample_time: float, source: str):
     time = exc["time"].to_numpy(dtype=float)
     value = exc[signal].to_numpy(dtype=float)
-    if time.size < 2:
-        raise DataError(f"{source}: the excitation needs at least two samples")
-    if not (np.all(np.isfinite(time)) and np.all(np.isfinite(value))):
-        raise DataError(f"{source}: the excitation has NaN or infinite values")
-    dt = np.diff(time)
-    step = float(np.median(dt))
-    if step <= 0 or np.max(np.abs(dt - step)) > 1e-6 * step + 1e-9:
-        raise DataError(f"{source}: the excitation's time must be uniform and increasing")
-    if abs(time[0]) > 1e-9:
+    step = time_step(time, source)
+    if not np.all(np.isfinite(value)):
+        raise DataError(f"{source}: column {signal!r} has NaN or infinite values")
+    if abs(time[0]) > RTOL * step:
         raise DataError(f"{source}: the excitation's time must start at 0, got {time[0]:g}")
     duration = time[-1] + step
     k = int(round(duration / sample_time))
@@ -314,15 +293,106 @@ def _excitation_command(exc: pd.DataFrame, signal: str, sample_time: float, sour
     return value[idx]
 
 
+def _excited_signal(excitation: pd.DataFrame, path: str | None, source: str) -> tuple[str, str]:
+    """The excited column and its path: from ``path`` if given, else from the columns."""
+    if path is None:
+        signals = [s for s in EXCITATION_SIGNALS if s in excitation.columns]
+        if len(signals) != 1:
+            raise DataError(
+                f"{source}: the excitation must have one of the columns 'tr' or 'fp', got "
+                f"{list(excitation.columns)}"
+            )
+        return signals[0], EXCITATION_SIGNALS[signals[0]]
+    signal = path_spec(path).input
+    if signal not in excitation.columns:
+        raise DataError(
+            f"{source}: the {path} path is excited by {signal!r}, which the excitation "
+            f"lacks (columns: {list(excitation.columns)})"
+        )
+    return signal, path
+
+
+def _check_design_speed(excitation_meta: Mapping[str, Any] | None, point: OperatingPoint,
+                        source: str) -> None:
+    if excitation_meta and "ne" in excitation_meta:
+        if not same_time(float(excitation_meta["ne"]), point.ne_e):
+            raise DesignError(
+                f"{source}: the excitation was designed for {excitation_meta['ne']:g} 1/min "
+                f"but {point.op} runs at {point.ne_e:g} 1/min; design it for this speed"
+            )
+
+
+@dataclass(frozen=True)
+class _EngineRun:
+    """The engine at the model sample times: its inputs and noise-free masses."""
+
+    point: OperatingPoint
+    ne: np.ndarray
+    tr: np.ndarray
+    fp: np.ndarray
+    ma: np.ndarray
+    mf: np.ndarray
+
+
+def _run_engine(net: Network, op: str, path: str, u: np.ndarray, hold: float | None
+                ) -> _EngineRun:
+    if path == "air":
+        point = operating_point(net, op, tr=u[0], fp=hold)
+        tr_k, fp_k = u, np.full(u.size, point.fp_e)
+    else:
+        point = operating_point(net, op, tr=hold, fp=u[0])
+        tr_k, fp_k = np.full(u.size, point.tr_e), u
+    ne_k = np.full(u.size, point.ne_e)
+    sim = simulate(net, ne_k, tr_k, fp_k)
+    if np.any(sim.mf_s <= 0) or np.any(sim.ma_s / sim.mf_s <= 0):
+        raise ModelError(
+            f"the engine model gives a non-positive mass at {op}; the excitation leaves the "
+            "model's range: lower its amplitude"
+        )
+    return _EngineRun(point=point, ne=ne_k, tr=tr_k, fp=fp_k, ma=sim.ma_s, mf=sim.mf_s)
+
+
+@dataclass(frozen=True)
+class _Sensors:
+    """What the bench's sensors read at the log rate."""
+
+    ne: np.ndarray
+    lam: np.ndarray
+    maf: np.ndarray
+    ripple_frequencies: list[float]
+
+
+def _read_sensors(cfg: BenchConfig, timing: EngineTiming, t: np.ndarray, ma_t: np.ndarray,
+                  lam_t: np.ndarray, ne: float, factor: int) -> _Sensors:
+    """Crank-synchronous ripple, intake pulsation and white noise (docs/bench.md)."""
+    n = t.size
+    rng = np.random.default_rng(cfg.seed)
+    phases = rng.uniform(0.0, 2.0 * np.pi, 3)
+    f_fire = timing.firing_frequency
+    ripple = cfg.ripple_lambda * np.sin(2 * np.pi * f_fire * t + phases[0])
+    freqs = [f_fire]
+    if cfg.banks > 1 and cfg.ripple_bank > 0:
+        f_bank = timing.bank_firing_frequency
+        ripple += cfg.ripple_bank * np.sin(2 * np.pi * f_bank * t + phases[1])
+        freqs.append(f_bank)
+    lam_meas = lam_t * (1.0 + ripple) + cfg.noise_lambda * rng.standard_normal(n)
+    maf_t = ma_t * cfg.cylinders / timing.t_cyc
+    maf_scale = float(np.mean(maf_t[:factor]))
+    maf_meas = (maf_t * (1.0 + cfg.pulsation_maf * np.sin(2 * np.pi * f_fire * t + phases[2]))
+                + cfg.noise_maf * maf_scale * rng.standard_normal(n))
+    ne_meas = ne + cfg.noise_ne * rng.standard_normal(n)
+    return _Sensors(ne=ne_meas, lam=lam_meas, maf=maf_meas, ripple_frequencies=freqs)
+
+
 def run_bench(
     excitation: pd.DataFrame,
     *,
     op: str,
-    network: Network | None = None,
+    network: Network,
+    engine_name: str = "model",
     path: str | None = None,
     config: BenchConfig | None = None,
     hold: float | None = None,
-    engine_name: str | None = None,
     excitation_meta: Mapping[str, Any] | None = None,
     source: str = "excitation",
 ) -> BenchRun:
@@ -336,7 +406,9 @@ def run_bench(
         Operating point of the engine model (its speed and, for the other input, its steady
         value).
     network
-        The true engine; default :func:`bench_engine`.
+        The true engine (the campaign's: :func:`afrid.paper.bench_engine`).
+    engine_name
+        How the metadata names the engine.
     path
         ``"air"`` or ``"fuel"``; default from the excitation's column.
     config
@@ -354,97 +426,38 @@ def run_bench(
         noise-free engine at the model sample times.
     """
     cfg = config or BenchConfig()
-    net = bench_engine() if network is None else network
-    name = engine_name or (DEFAULT_ENGINE if network is None else "model")
-    signals = [s for s in SIGNALS if s in excitation.columns]
-    if path is None:
-        if len(signals) != 1:
-            raise DataError(
-                f"{source}: the excitation must have one of the columns 'tr' or 'fp', got "
-                f"{list(excitation.columns)}"
-            )
-        signal = signals[0]
-        path = SIGNALS[signal]
-    else:
-        if path not in SIGNALS.values():
-            raise DataError(f"path must be 'air' or 'fuel', got {path!r}")
-        signal = "tr" if path == "air" else "fp"
-        if signal not in excitation.columns:
-            raise DataError(
-                f"{source}: the {path} path is excited by {signal!r}, which the excitation "
-                f"lacks (columns: {list(excitation.columns)})"
-            )
+    net = network
+    signal, path = _excited_signal(excitation, path, source)
     if "time" not in excitation.columns:
         raise DataError(f"{source}: the excitation has no 'time' column")
     ts = net.sample_time
-    per = cfg.rate * ts
-    if abs(per - round(per)) > 1e-9 * per or round(per) < 1:
-        raise DesignError(
-            f"rate must be a whole multiple of the model rate {1 / ts:g} Hz, got {cfg.rate:g}"
-        )
-    factor = int(round(per))
+    factor = whole_ratio(cfg.rate, ts, "rate", error=DesignError)
     u = _excitation_command(excitation, signal, ts, source)
-    base = operating_point(net, op)
-    if excitation_meta and "ne" in excitation_meta:
-        if abs(float(excitation_meta["ne"]) - base.ne_e) > 1e-6 * base.ne_e:
-            raise DesignError(
-                f"{source}: the excitation was designed for {excitation_meta['ne']:g} 1/min "
-                f"but {op} runs at {base.ne_e:g} 1/min; design it for this speed"
-            )
-    if path == "air":
-        point = operating_point(net, op, tr=u[0], fp=hold)
-        tr_k, fp_k = u, np.full(u.size, point.fp_e)
-    else:
-        point = operating_point(net, op, tr=hold, fp=u[0])
-        tr_k, fp_k = np.full(u.size, point.tr_e), u
-    ne_k = np.full(u.size, point.ne_e)
-    sim = simulate(net, ne_k, tr_k, fp_k)
-    ma_k, mf_k = sim.ma_s, sim.mf_s
-    lam_k = ma_k / (net.lth * mf_k)
-    if np.any(lam_k <= 0) or np.any(mf_k <= 0):
-        raise ModelError(
-            f"the engine model gives a non-positive mass at {op}; the excitation leaves the "
-            "model's range: lower its amplitude"
-        )
+    _check_design_speed(excitation_meta, operating_point(net, op), source)
+    eng = _run_engine(net, op, path, u, hold)
+    point = eng.point
 
-    timing = engine_timing(point.ne_e, cylinders=cfg.cylinders,
-                           revs_per_cycle=cfg.revs_per_cycle, banks=cfg.banks)
-    n = u.size * factor
-    t = np.arange(n) / cfg.rate
-    ma_t = bandlimited_interpolate(ma_k, factor)
-    mf_t = bandlimited_interpolate(mf_k, factor)
+    timing = cfg.timing(point.ne_e)
+    t = np.arange(u.size * factor) / cfg.rate
+    ma_t = bandlimited_interpolate(eng.ma, factor)
+    mf_t = bandlimited_interpolate(eng.mf, factor)
     lam_t = ma_t / (net.lth * mf_t)
-
-    rng = np.random.default_rng(cfg.seed)
-    phases = rng.uniform(0.0, 2.0 * np.pi, 3)
-    f_fire = timing.firing_frequency
-    ripple = cfg.ripple_lambda * np.sin(2 * np.pi * f_fire * t + phases[0])
-    freqs = [f_fire]
-    if cfg.banks > 1 and cfg.ripple_bank > 0:
-        f_bank = timing.bank_firing_frequency
-        ripple += cfg.ripple_bank * np.sin(2 * np.pi * f_bank * t + phases[1])
-        freqs.append(f_bank)
-    lam_meas = lam_t * (1.0 + ripple) + cfg.noise_lambda * rng.standard_normal(n)
-    maf_t = ma_t * cfg.cylinders / timing.t_cyc
-    maf_scale = float(np.mean(maf_t[:factor]))
-    maf_meas = (maf_t * (1.0 + cfg.pulsation_maf * np.sin(2 * np.pi * f_fire * t + phases[2]))
-                + cfg.noise_maf * maf_scale * rng.standard_normal(n))
-    ne_meas = point.ne_e + cfg.noise_ne * rng.standard_normal(n)
+    sensors = _read_sensors(cfg, timing, t, ma_t, lam_t, point.ne_e, factor)
 
     frame = pd.DataFrame({
-        "time": t, "ne": ne_meas, "tr": np.repeat(tr_k, factor), "fp": np.repeat(fp_k, factor),
-        "lambda": lam_meas, "maf": maf_meas,
+        "time": t, "ne": sensors.ne, "tr": np.repeat(eng.tr, factor),
+        "fp": np.repeat(eng.fp, factor), "lambda": sensors.lam, "maf": sensors.maf,
     })
     truth = pd.DataFrame({
-        "time": np.arange(u.size) * ts, "ne": ne_k, "tr": tr_k, "fp": fp_k, "ma": ma_k,
-        "mf": mf_k, "lambda": lam_k,
+        "time": np.arange(u.size) * ts, "ne": eng.ne, "tr": eng.tr, "fp": eng.fp, "ma": eng.ma,
+        "mf": eng.mf, "lambda": eng.ma / (net.lth * eng.mf),
     })
     meta: dict[str, Any] = {
-        "source": "afrid synth", "engine": name, "op": op, "path": path, "rate": cfg.rate,
-        "sample_time": ts, "cylinders": cfg.cylinders, "revs_per_cycle": cfg.revs_per_cycle,
-        "banks": cfg.banks, "seed": cfg.seed, "truth": point.as_dict(),
-        "ripple_frequencies": freqs, "interpolation": "kaiser-windowed sinc, 8 zeros",
-        **cfg.to_meta(),
+        "source": "afrid synth", "engine": engine_name, "op": op, "path": path,
+        "rate": cfg.rate, "sample_time": ts, "cylinders": cfg.cylinders,
+        "revs_per_cycle": cfg.revs_per_cycle, "banks": cfg.banks, "seed": cfg.seed,
+        "truth": point.as_dict(), "ripple_frequencies": sensors.ripple_frequencies,
+        "interpolation": "kaiser-windowed sinc, 8 zeros", **cfg.to_meta(),
     }
     if excitation_meta:
         meta["excitation"] = {k: excitation_meta[k] for k in (

@@ -14,6 +14,7 @@ __all__ = [
     "IdentificationError",
     "DesignError",
     "LogFormatError",
+    "PathError",
 ]
 
 
@@ -47,3 +48,7 @@ class DesignError(AfridError, ValueError):
 
 class LogFormatError(AfridError, ValueError):
     """An ECU log is truncated, corrupted or has no usable channel."""
+
+
+class PathError(AfridError, ValueError):
+    """A path name that is neither ``air`` nor ``fuel`` (or a signal that drives neither)."""

@@ -23,12 +23,12 @@ import numpy as np
 import pandas as pd
 
 from .errors import DesignError
+from .paths import path_of_signal, path_spec
+from .timing import EngineTiming, engine_timing
+from .validators import ROUNDING, positive, whole, whole_ratio
 
 __all__ = [
-    "SIGNALS",
-    "EngineTiming",
     "PrbsDesign",
-    "engine_timing",
     "clock_multiple",
     "order_for_settle",
     "levels_from_lambda_band",
@@ -40,92 +40,11 @@ __all__ = [
     "lambda_range",
 ]
 
+#: longest register scipy.signal.max_len_seq takes
+MAX_ORDER = 32
 #: excitation signal -> path it excites
-SIGNALS = {"tr": "air", "fp": "fuel"}
-_EPS = 1e-9
-
-
-def _positive(value: Any, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise DesignError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out) or out <= 0:
-        raise DesignError(f"{name} must be > 0, got {value!r}")
-    return out
-
-
-def _whole(value: Any, name: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise DesignError(f"{name} must be a whole number >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise DesignError(f"{name} must be a whole number >= {minimum}, got {value!r}")
-    return int(value)
-
-
-@dataclass(frozen=True, kw_only=True)
-class EngineTiming:
-    """Engine time periods at one speed (paper Eq. 24-25).
-
-    Examples
-    --------
-    >>> t = engine_timing(1000, cylinders=6, banks=2)
-    >>> round(t.t_cyc, 6), round(t.t_seg, 6), round(t.min_clock, 6)
-    (0.12, 0.02, 0.04)
-    >>> t.firing_frequency, t.bank_firing_frequency
-    (50.0, 25.0)
-    """
-
-    ne: float
-    cylinders: int = 6
-    revs_per_cycle: int = 2
-    banks: int = 2
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "ne", _positive(self.ne, "speed (ne)"))
-        object.__setattr__(self, "cylinders", _whole(self.cylinders, "cylinders"))
-        object.__setattr__(self, "revs_per_cycle", _whole(self.revs_per_cycle, "revs_per_cycle"))
-        object.__setattr__(self, "banks", _whole(self.banks, "banks"))
-        if self.cylinders % self.banks:
-            raise DesignError(
-                f"banks must divide the number of cylinders, got {self.banks} banks for "
-                f"{self.cylinders} cylinders"
-            )
-
-    @property
-    def t_cyc(self) -> float:
-        """Duration of one engine cycle [s] (Eq. 24)."""
-        return self.revs_per_cycle * 60.0 / self.ne
-
-    @property
-    def t_seg(self) -> float:
-        """Segment time [s]: the interval between two firings of the engine (Eq. 25)."""
-        return self.t_cyc / self.cylinders
-
-    @property
-    def min_clock(self) -> float:
-        """The clock period must exceed this [s]: ``banks * T_seg`` (Eq. 26 for two banks)."""
-        return self.banks * self.t_seg
-
-    @property
-    def firing_frequency(self) -> float:
-        """Firing frequency of the whole engine [Hz] (pulses at the banks' confluence)."""
-        return 1.0 / self.t_seg
-
-    @property
-    def bank_firing_frequency(self) -> float:
-        """Firing frequency of one bank [Hz] (the lowest firing frequency in the exhaust)."""
-        return 1.0 / self.min_clock
-
-
-def engine_timing(
-    ne: float, *, cylinders: int = 6, revs_per_cycle: int = 2, banks: int = 2
-) -> EngineTiming:
-    """Engine timing at speed ``ne`` [1/min]; see :class:`EngineTiming`."""
-    return EngineTiming(ne=ne, cylinders=cylinders, revs_per_cycle=revs_per_cycle, banks=banks)
+#: longest register scipy.signal.max_len_seq takes
+MAX_ORDER = 32
 
 
 def clock_multiple(
@@ -148,11 +67,11 @@ def clock_multiple(
     >>> clock_multiple(engine_timing(1000), 0.02)   # 2 T_seg = 0.04 s: 0.04 is not enough
     3
     """
-    ts = _positive(sample_time, "sample_time")
-    smallest = max(1, math.floor(timing.min_clock / ts * (1 + _EPS)) + 1)
+    ts = positive(sample_time, "sample_time", error=DesignError)
+    smallest = max(1, math.floor(timing.min_clock / ts * (1 + ROUNDING)) + 1)
     if n_r is None:
         return smallest
-    n_r = _whole(n_r, "clock multiple (n_r)")
+    n_r = whole(n_r, "clock multiple (n_r)", minimum=1, error=DesignError)
     if n_r < smallest:
         raise DesignError(
             f"clock multiple must be >= {smallest} at {timing.ne:g} 1/min with "
@@ -164,14 +83,12 @@ def clock_multiple(
     return n_r
 
 
-_clock_multiple = clock_multiple
-
-
-def order_for_settle(settle: float, t_c: float, *, minimum: int = 2, maximum: int = 32) -> int:
+def order_for_settle(settle: float, t_c: float, *, minimum: int = 2,
+                     maximum: int = MAX_ORDER) -> int:
     """Smallest register length whose period ``(2^n - 1) T_c`` covers ``settle`` seconds."""
-    settle = _positive(settle, "settle")
-    t_c = _positive(t_c, "t_c")
-    n = max(minimum, math.ceil(math.log2(settle / t_c * (1 - _EPS) + 1)))
+    settle = positive(settle, "settle", error=DesignError)
+    t_c = positive(t_c, "t_c", error=DesignError)
+    n = max(minimum, math.ceil(math.log2(settle / t_c * (1 - ROUNDING) + 1)))
     if n > maximum:
         raise DesignError(f"settle {settle:g} s needs order {n} > {maximum}; shorten it")
     return n
@@ -207,20 +124,26 @@ def levels_from_lambda_band(
         raise DesignError(
             f"lambda band must satisfy 0 < low < lambda_e = {lambda_e:g} < high, got {band!r}"
         )
-    g = _positive(abs(gain) if gain else gain, "gain")
-    y = _positive(steady_output, "steady output mass")
-    if path == "air":
+    g = positive(abs(gain) if gain else gain, "gain", error=DesignError)
+    y = positive(steady_output, "steady output mass", error=DesignError)
+    if path_spec(path).name == "air":
         amp = y * min(hi / lambda_e - 1.0, 1.0 - lo / lambda_e) / g
-    elif path == "fuel":
-        amp = y * min(lambda_e / lo - 1.0, 1.0 - lambda_e / hi) / g
     else:
-        raise DesignError(f"path must be 'air' or 'fuel', got {path!r}")
+        amp = y * min(lambda_e / lo - 1.0, 1.0 - lambda_e / hi) / g
     if amp >= abs(center):
         raise DesignError(
             f"the lambda band allows an amplitude {amp:.4g} that reaches zero input from "
             f"center {center:g}; narrow the band"
         )
     return center - amp, center + amp
+
+
+def register_order(order: object) -> int:
+    """The PRBS register length, checked: a whole number in 2..MAX_ORDER."""
+    order = whole(order, "order", minimum=2, error=DesignError)
+    if order > MAX_ORDER:
+        raise DesignError(f"order must be <= {MAX_ORDER}, got {order}")
+    return order
 
 
 def prbs_bits(order: int, state: Sequence[int] | int | None = None) -> np.ndarray:
@@ -231,9 +154,7 @@ def prbs_bits(order: int, state: Sequence[int] | int | None = None) -> np.ndarra
     """
     from scipy.signal import max_len_seq
 
-    order = _whole(order, "order", 2)
-    if order > 32:
-        raise DesignError(f"order must be <= 32, got {order}")
+    order = register_order(order)
     bits = _state_bits(order, state)
     seq, _ = max_len_seq(order, state=bits)
     return seq.astype(np.int8)
@@ -298,11 +219,11 @@ class PrbsDesign:
     @property
     def lead_samples(self) -> int:
         """Model samples at the mid level before the PRBS starts."""
-        return math.ceil(self.lead / self.sample_time - _EPS)
+        return math.ceil(self.lead / self.sample_time - ROUNDING)
 
     @property
     def bits_total(self) -> int:
-        return math.ceil(self.periods * self.period_bits - _EPS)
+        return math.ceil(self.periods * self.period_bits - ROUNDING)
 
     @property
     def duration(self) -> float:
@@ -310,7 +231,7 @@ class PrbsDesign:
 
     @property
     def path(self) -> str:
-        return SIGNALS[self.signal]
+        return path_of_signal(self.signal)
 
     def to_meta(self) -> dict[str, Any]:
         t = self.timing
@@ -337,7 +258,7 @@ class PrbsDesign:
             )
             return design_prbs(
                 timing=timing, signal=meta["signal"], sample_time=meta["sample_time"],
-                clock_multiple=meta["n_r"], order=meta["order"], levels=meta["levels"],
+                n_r=meta["n_r"], order=meta["order"], levels=meta["levels"],
                 lead=meta.get("lead", 0.0), periods=meta.get("periods", 1.0),
                 rate=meta.get("rate"), seed=meta.get("seed"),
             )
@@ -370,7 +291,7 @@ def design_prbs(
     order: int | None = None,
     settle: float | None = None,
     levels: Sequence[float],
-    clock_multiple: int | None = None,
+    n_r: int | None = None,
     lead: float = 0.0,
     periods: float = 1.0,
     rate: float | None = None,
@@ -390,8 +311,8 @@ def design_prbs(
         Register length, or the time [s] one period must cover (smallest such order).
     levels
         ``(low, high)``.
-    clock_multiple
-        ``n_r``; default the smallest allowed by the clock rule.
+    n_r
+        Clock multiple (``T_c = n_r T``); default the smallest allowed by the clock rule.
     lead
         Seconds at the mid level before the PRBS (rounded up to whole model samples).
     periods
@@ -407,17 +328,14 @@ def design_prbs(
     DesignError
         A rule is broken (clock, levels, order, rate).
     """
-    if signal not in SIGNALS:
-        raise DesignError(f"signal must be 'tr' or 'fp', got {signal!r}")
-    ts = _positive(sample_time, "sample_time")
-    n_r = _clock_multiple(timing, ts, clock_multiple)
+    path_of_signal(signal)
+    ts = positive(sample_time, "sample_time", error=DesignError)
+    n_r = clock_multiple(timing, ts, n_r)
     if (order is None) == (settle is None):
         raise DesignError("give exactly one of order and settle")
     if order is None:
         order = order_for_settle(settle, n_r * ts)  # type: ignore[arg-type]
-    order = _whole(order, "order", 2)
-    if order > 32:
-        raise DesignError(f"order must be <= 32, got {order}")
+    order = register_order(order)
     if len(levels) != 2:
         raise DesignError(f"levels must be (low, high), got {levels!r}")
     low, high = float(levels[0]), float(levels[1])
@@ -426,17 +344,12 @@ def design_prbs(
     if low < 0:
         raise DesignError(f"the low level must be >= 0 ({signal} is a physical command), "
                           f"got {low!r}")
-    rate = 1.0 / ts if rate is None else _positive(rate, "rate")
-    per = rate * ts
-    if abs(per - round(per)) > 1e-6 * max(1.0, per) or round(per) < 1:
-        raise DesignError(
-            f"rate must be a whole multiple of 1 / sample_time = {1 / ts:g} Hz so that clock "
-            f"edges fall on samples, got {rate:g} Hz"
-        )
+    rate = 1.0 / ts if rate is None else positive(rate, "rate", error=DesignError)
+    whole_ratio(rate, ts, "rate", error=DesignError)  # so that clock edges fall on samples
     lead = float(lead)
     if not math.isfinite(lead) or lead < 0:
         raise DesignError(f"lead must be >= 0 s, got {lead!r}")
-    periods = _positive(periods, "periods")
+    periods = positive(periods, "periods", error=DesignError)
     if seed is not None:
         _state_bits(order, int(seed))
     return PrbsDesign(

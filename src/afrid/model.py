@@ -1,7 +1,7 @@
 """Model objects: a local linear ARX model, its Gaussian validity, and the ARX network.
 
 All three are frozen dataclasses, validated on construction; arrays are stored as read-only
-copies. Conventions (SPEC.md): a local model predicts
+copies. Conventions (docs/model.md): a local model predicts
 
     y(k) = -sum_{i=1..ny} a_i y(k-i) + sum_{j=1..nb} b_j u(k-j) + c,
 
@@ -13,20 +13,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
 from .errors import ModelError
+from .paths import LTH, path_spec
+from .validators import finite, positive, whole, width
 
-__all__ = ["LTH", "PATHS", "PATH_SIGNALS", "LocalARX", "Validity", "PathNetwork", "Network",
+__all__ = ["SIGMA_NE", "SIGMA_TR", "LocalARX", "Validity", "PathNetwork", "Network",
            "eq10_offset"]
 
-LTH = 14.64
-PATHS = ("air", "fuel")
-#: the input and output column of each path (signal-table names)
-PATH_SIGNALS = {"air": ("tr", "ma"), "fuel": ("fp", "mf")}
+#: Table IV's validity widths: engine speed [1/min] and delayed throttle [%]
+SIGMA_NE = 260.0
+SIGMA_TR = 0.4
 
 
 def _frozen_array(value: Any, name: str) -> np.ndarray:
@@ -41,13 +42,14 @@ def _frozen_array(value: Any, name: str) -> np.ndarray:
 
 
 def _finite(value: Any, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(out):
-        raise ModelError(f"{name} must be finite, got {value!r}")
-    return out
+    return finite(value, name, error=ModelError)
+
+
+def _same(x: Any, y: Any) -> bool:
+    """Field equality for the model objects: arrays element-wise, everything else ``==``."""
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return np.array_equal(x, y)
+    return bool(x == y)
 
 
 def eq10_offset(a: np.ndarray, b: np.ndarray, u_e: float, y_e: float) -> float:
@@ -107,9 +109,7 @@ class LocalARX:
         b = _frozen_array(self.b, "b")
         if a.size < 1:
             raise ModelError(f"a must have at least one coefficient (ny >= 1), got {a.tolist()}")
-        if isinstance(self.d, bool) or int(self.d) != self.d or self.d < 0:
-            raise ModelError(f"d must be a whole number >= 0, got {self.d!r}")
-        d = int(self.d)
+        d = whole(self.d, "d", error=ModelError)
         if b.size <= d:
             raise ModelError(
                 f"b must hold the {d} delay zeros and at least one coefficient "
@@ -117,11 +117,8 @@ class LocalARX:
             )
         if np.any(b[:d] != 0.0):
             raise ModelError(f"b_1..b_{d} must be zero for delay d = {d}, got {b[:d].tolist()}")
-        if self.path not in PATHS:
-            raise ModelError(f"path must be 'air' or 'fuel', got {self.path!r}")
-        ts = _finite(self.sample_time, "sample_time")
-        if ts <= 0:
-            raise ModelError(f"sample_time must be > 0 s, got {ts!r}")
+        path_spec(self.path)
+        ts = positive(self.sample_time, "sample_time", error=ModelError, unit="s")
         u_e = _finite(self.u_e, "u_e")
         y_e = _finite(self.y_e, "y_e")
         c = eq10_offset(a, b, u_e, y_e) if self.c is None else _finite(self.c, "c")
@@ -135,12 +132,7 @@ class LocalARX:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, LocalARX):
             return NotImplemented
-        return all(
-            np.array_equal(getattr(self, f), getattr(other, f)) if f in ("a", "b")
-            else getattr(self, f) == getattr(other, f)
-            for f in ("a", "b", "d", "u_e", "y_e", "ne_e", "tr_e", "c", "op", "path",
-                      "sample_time", "quality")
-        )
+        return all(_same(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays
 
@@ -207,19 +199,9 @@ class LocalARX:
         return lfilter(np.concatenate(([0.0], self.b)), np.concatenate(([1.0], self.a)), u)
 
 
-def _sigma(value: Any, name: str) -> float:
-    try:
-        s = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{name} must be a number or inf, got {value!r}") from exc
-    if math.isnan(s) or s <= 0:
-        raise ModelError(f"{name} must be > 0 (inf allowed), got {value!r}")
-    return s
-
-
 @dataclass(frozen=True, kw_only=True)
 class Validity:
-    """Gaussian validity of a local model (SPEC conventions, paper Eq. 3-4 and Table IV).
+    """Gaussian validity of a local model (docs/model.md, paper Eq. 3-4 and Table IV).
 
     ``rho = exp(-((ne - ne_e)/sigma_ne)^2 - ((tr_d - tr_e)/sigma_tr)^2)`` with ``sigma_tr``
     the ``above`` width when ``tr_d >= tr_e`` and the ``below`` width otherwise; an infinite
@@ -228,15 +210,15 @@ class Validity:
 
     ne_e: float
     tr_e: float
-    sigma_ne: float = 260.0
-    sigma_tr_above: float = 0.4
-    sigma_tr_below: float = 0.4
+    sigma_ne: float = SIGMA_NE
+    sigma_tr_above: float = SIGMA_TR
+    sigma_tr_below: float = SIGMA_TR
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ne_e", _finite(self.ne_e, "ne_e"))
         object.__setattr__(self, "tr_e", _finite(self.tr_e, "tr_e"))
         for name in ("sigma_ne", "sigma_tr_above", "sigma_tr_below"):
-            object.__setattr__(self, name, _sigma(getattr(self, name), name))
+            object.__setattr__(self, name, width(getattr(self, name), name, error=ModelError))
 
     def log_rho(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
         """Logarithm of the unnormalised validity (finite everywhere, unlike ``rho``)."""
@@ -260,8 +242,7 @@ class PathNetwork:
     validities: tuple[Validity, ...]
 
     def __post_init__(self) -> None:
-        if self.path not in PATHS:
-            raise ModelError(f"path must be 'air' or 'fuel', got {self.path!r}")
+        path_spec(self.path)
         models = tuple(self.models)
         validities = tuple(self.validities)
         if not models:
@@ -346,13 +327,8 @@ class Network:
         for name, p in (("air", self.air), ("fuel", self.fuel)):
             if p is not None and p.path != name:
                 raise ModelError(f"the {name} slot holds a {p.path}-path network")
-        if isinstance(self.delta, bool) or int(self.delta) != self.delta or self.delta < 0:
-            raise ModelError(f"delta must be a whole number of samples >= 0, got {self.delta!r}")
-        object.__setattr__(self, "delta", int(self.delta))
-        lth = _finite(self.lth, "lth")
-        if lth <= 0:
-            raise ModelError(f"lth must be > 0, got {lth!r}")
-        object.__setattr__(self, "lth", lth)
+        object.__setattr__(self, "delta", whole(self.delta, "delta", error=ModelError))
+        object.__setattr__(self, "lth", positive(self.lth, "lth", error=ModelError))
         if self.air is not None and self.fuel is not None:
             if self.air.sample_time != self.fuel.sample_time:
                 raise ModelError(

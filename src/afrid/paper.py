@@ -17,15 +17,17 @@ import numpy as np
 
 from .assemble import assemble_network
 from .errors import ModelError
-from .model import LocalARX, Network
+from .model import SIGMA_NE, SIGMA_TR, LocalARX, Network
 
-__all__ = ["PAPER_SAMPLE_TIME", "PAPER_DELTA", "PAPER_FUEL_OPS", "ALL_OPS", "published_models",
-           "published_network"]
+__all__ = ["PAPER_SAMPLE_TIME", "PAPER_DELTA", "PAPER_FUEL_OPS", "ALL_OPS", "BENCH_ENGINE",
+           "published_models", "published_network", "bench_engine"]
 
 PAPER_SAMPLE_TIME = 0.1
 PAPER_DELTA = 5
 PAPER_FUEL_OPS = ("OP1", "OP4", "OP9")
 ALL_OPS = tuple(f"OP{i}" for i in range(1, 10))
+#: the name of :func:`bench_engine` in bench logs' metadata
+BENCH_ENGINE = "paper-all-fuel"
 
 
 def _rows(name: str) -> list[dict[str, str]]:
@@ -91,6 +93,16 @@ def published_network(
     if unknown:
         raise ModelError(f"fuel_ops must be among OP1..OP9, got {unknown}")
     return assemble_network(
-        published_models(), sigma_ne=260.0, sigma_tr=0.4, fuel_sigma_tr=fuel_sigma_tr,
+        published_models(), sigma_ne=SIGMA_NE, sigma_tr=SIGMA_TR, fuel_sigma_tr=fuel_sigma_tr,
         delta=PAPER_DELTA, fuel_ops=fuel_ops, extrapolate="edges", offsets=offsets,
     )
+
+
+def bench_engine() -> Network:
+    """The virtual bench's default true engine: the published model, all nine fuel models.
+
+    Several fuel models share a speed, so an infinite throttle width (Table IV's fuel path)
+    could not tell them apart; the air path's Table IV widths (0.4 %, edges extrapolating) are
+    used for the fuel path too (:func:`published_network`).
+    """
+    return published_network(fuel_ops=ALL_OPS)

@@ -31,9 +31,9 @@ import numpy as np
 import pandas as pd
 
 from .errors import DataError, SchemaError
-from .excitation import engine_timing
-from .model import LTH
-from .signals import time_step
+from .paths import LTH, path_spec
+from .timing import engine_timing
+from .validators import RAW_LOG_RTOL, positive, time_step, whole_ratio
 
 __all__ = [
     "AntiAliasFilter",
@@ -52,7 +52,6 @@ __all__ = [
 MA_E_RANGE = (0.01, 1.0)
 MEASURED = ("ne", "lambda", "maf")
 HELD = ("tr", "fp")
-PATH_OF = {"air": ("tr", "ma"), "fuel": ("fp", "mf")}
 MIN_STOPBAND_DB = 40.0
 
 
@@ -148,16 +147,8 @@ def antialias_filter(
 
 
 def _factor(rate: float, sample_time: float, source: str = "") -> int:
-    per = rate * sample_time
-    factor = int(round(per))
-    if factor < 1 or abs(per - factor) > 1e-6 * max(per, 1.0):
-        where = f"{source}: " if source else ""
-        raise DataError(
-            f"{where}the sample rate {rate:.6g} Hz is not a whole multiple of the target rate "
-            f"{1 / sample_time:.6g} Hz (sample time {sample_time:g} s); resample the log to a "
-            "multiple (e.g. afrid import --rate) or choose another --sample-time"
-        )
-    return factor
+    where = f"{source}: " if source else ""
+    return whole_ratio(rate, sample_time, f"{where}the sample rate", error=DataError)
 
 
 def downsample_measured(x: np.ndarray, filt: AntiAliasFilter, n_out: int) -> np.ndarray:
@@ -230,7 +221,7 @@ def _column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
 
 def _check_time(time: np.ndarray, source: str) -> float:
     """The sample rate [Hz] of a raw log's time axis (stamps may jitter by 0.1 %)."""
-    return 1.0 / time_step(time, source, rtol=1e-3)
+    return 1.0 / time_step(time, source, rtol=RAW_LOG_RTOL)
 
 
 def _repair_gaps(x: np.ndarray, name: str, rate: float, max_gap: float, source: str):
@@ -324,9 +315,8 @@ def preprocess_experiment(
         Missing columns, bad time stamps, NaN gaps, lambda <= 0, no steady segment, a maf in
         the wrong units.
     """
-    if path not in PATH_OF:
-        raise DataError(f"path must be 'air' or 'fuel', got {path!r}")
-    u_name, y_name = PATH_OF[path]
+    spec = path_spec(path)
+    u_name = spec.input
     time = _column(frame, "time", source)
     rate = _check_time(time, source)
     factor = _factor(rate, sample_time, source)
@@ -468,8 +458,7 @@ def preprocess(
     DataError
         See :func:`preprocess_experiment`; also no experiment left after selection.
     """
-    if sample_time is None or not (math.isfinite(sample_time) and sample_time > 0):
-        raise DataError(f"sample_time must be > 0 s, got {sample_time!r}")
+    sample_time = positive(sample_time, "sample_time", error=DataError, unit="s")
     stacked = "op" in frame.columns and "path" in frame.columns
     parts: list[pd.DataFrame] = []
     experiments: dict[str, Any] = {}

@@ -1,4 +1,4 @@
-"""The campaign report: identified against published and true models, validation tables.
+"""The campaign report: formats the comparison and validation tables as Markdown.
 
 Markdown with the tables and links to the figures, so it reads in a terminal, on a forge and
 in any Markdown viewer.
@@ -13,47 +13,10 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from .model import LocalARX, Network
+from .model import LocalARX
+from .validate import STEP_SECONDS
 
-__all__ = ["model_comparison", "step_error", "campaign_report"]
-
-STEP_SECONDS = 3.5
-
-
-def step_error(model: LocalARX, true_response: np.ndarray, seconds: float = STEP_SECONDS
-               ) -> float:
-    """RMS difference of unit step responses over ``seconds``, relative to the true final value.
-
-    ``true_response`` starts at the step (k = 0) and has at least ``seconds / T`` samples.
-    """
-    n = int(round(seconds / model.sample_time)) + 1
-    ours = model.step_response(n)
-    ref = np.asarray(true_response[:n], dtype=float)
-    return float(np.sqrt(np.mean((ours - ref) ** 2)) / abs(true_response[-1]))
-
-
-def model_comparison(models: Sequence[LocalARX], engine: Network | None,
-                     published: Sequence[LocalARX]) -> pd.DataFrame:
-    """One row per identified model: structure, fit, gains (identified, true, published)."""
-    from .bench import small_signal_response
-
-    pub = {(m.path, m.op): m for m in published}
-    rows = []
-    for m in models:
-        row = {"path": m.path, "op": m.op, "ny": m.ny, "nu": m.nu, "d": m.d,
-               "fit_percent": m.quality.get("fit_percent", math.nan),
-               "gain": m.static_gain, "max_pole": m.max_pole_modulus}
-        p = pub.get((m.path, m.op))
-        if p is not None:
-            row.update(pub_ny=p.ny, pub_nu=p.nu, pub_d=p.d, pub_gain=p.static_gain)
-        if engine is not None:
-            r = small_signal_response(engine, m.op, m.path, n=400)
-            row.update(true_gain=r.gain, true_gain_lambda=r.gain_lambda,
-                       gain_error_pct=100 * (m.static_gain / r.gain - 1),
-                       step_error_pct=100 * step_error(m, r.response))
-        rows.append(row)
-    return pd.DataFrame(rows)
-
+__all__ = ["campaign_report"]
 
 def _table(frame: pd.DataFrame, formats: dict[str, str]) -> str:
     cols = list(formats)
@@ -80,15 +43,19 @@ def campaign_report(
     *,
     models: Sequence[LocalARX],
     published: Sequence[LocalARX],
-    engine: Network | None,
+    comparison: pd.DataFrame,
     metrics_global: pd.DataFrame,
     metrics_local: pd.DataFrame,
     figures: Sequence[str] = (),
     title: str = "afrid identification campaign",
     notes: Sequence[str] = (),
 ) -> str:
-    """The report as Markdown text."""
-    comp = model_comparison(models, engine, published)
+    """The report as Markdown text.
+
+    ``comparison`` is :func:`afrid.validate.model_comparison` of ``models`` (against the true
+    engine where there is one, and the published models).
+    """
+    comp = comparison
     out = [f"# {title}", ""]
     out += list(notes) + ([""] if notes else [])
 

@@ -22,10 +22,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .errors import DataError, ModelError
+from .errors import DataError
 from .files import ArrowTable, Table
 from .model import Network, PathNetwork
-from .signals import experiment_rows_of_keys, time_step
+from .signals import experiment_rows_of_keys
+from .validators import check_sample_time, time_step
 
 __all__ = [
     "delayed",
@@ -309,12 +310,7 @@ def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
     for key, rows in experiment_rows_of_keys(keys):
         where = table.source if key is None else f"{table.source} ({key})"
         part = {c: (v if rows is None else v[rows]) for c, v in cols.items()}
-        step = time_step(part["time"], where)
-        if not np.isclose(step, network.sample_time, rtol=1e-6):
-            raise ModelError(
-                f"{where}: the time step is {step:.6g} s but the model's sample time is "
-                f"{network.sample_time:.6g} s; resample the input (afrid preprocess) first"
-            )
+        check_sample_time(time_step(part["time"], where), network.sample_time, where)
         sim = simulate(network, part["ne"], part["tr"], part["fp"], check=False)
         for name, target in out.items():
             value = getattr(sim, name)

@@ -1,5 +1,8 @@
 """Global validation (paper Section III): simulated against measured lambda per experiment.
 
+It also compares identified local models with the true engine and the published models
+(:func:`model_comparison`, the campaign report's first table).
+
 Each experiment of a preprocessed table is simulated with its measured inputs through the
 network path it excites; the other path is held at the experiment's steady mass (the paper's
 single-path experiments). Metrics compare measured and simulated lambda.
@@ -7,20 +10,25 @@ single-path experiments). Metrics compare measured and simulated lambda.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .errors import DataError, SchemaError
+from .bench import small_signal_response
+from .errors import SchemaError
 from .files import Table, require_columns
-from .model import Network
-from .signals import experiments, time_step
+from .model import LocalARX, Network
+from .paths import path_spec
+from .signals import experiments
 from .simulate import simulate
+from .validators import check_sample_time, time_step
 
 __all__ = ["metrics", "ExperimentResult", "validate_table", "metrics_frame", "format_metrics",
-           "METRIC_COLUMNS"]
+           "METRIC_COLUMNS", "STEP_SECONDS", "step_error", "model_comparison"]
 
 METRIC_COLUMNS = ("op", "path", "n", "rmse", "fit_percent", "max_abs_error", "bias")
 
@@ -94,14 +102,8 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
             key = f"{op}/{path}"
         op, path = key.split("/")
         where = f"{table.source} ({key})"
-        if path not in ("air", "fuel"):
-            raise SchemaError(f"{where}: path must be 'air' or 'fuel', got {path!r}")
-        step = time_step(part["time"].to_numpy(), where)
-        if not np.isclose(step, network.sample_time, rtol=1e-6):
-            raise DataError(
-                f"{where}: time step {step:.6g} s differs from the model's sample time "
-                f"{network.sample_time:.6g} s"
-            )
+        path_spec(path)
+        check_sample_time(time_step(part["time"].to_numpy(), where), network.sample_time, where)
         ss = _steady(table, key)
         ne, tr, fp = (part[c].to_numpy(dtype=float) for c in ("ne", "tr", "fp"))
         pnet = network.path(path)
@@ -145,3 +147,39 @@ def format_metrics(frame: pd.DataFrame) -> str:
         lines.append(f"{r.op:<5} {r.path:<5} {r.n:>6} {r.rmse:>9.5f} {r.fit_percent:>7.2f} "
                      f"{r.max_abs_error:>8.4f} {r.bias:>+9.5f}{note}")
     return "\n".join(lines)
+
+
+STEP_SECONDS = 3.5
+
+
+def step_error(model: LocalARX, true_response: np.ndarray, seconds: float = STEP_SECONDS
+               ) -> float:
+    """RMS difference of unit step responses over ``seconds``, relative to the true final value.
+
+    ``true_response`` starts at the step (k = 0) and has at least ``seconds / T`` samples.
+    """
+    n = int(round(seconds / model.sample_time)) + 1
+    ours = model.step_response(n)
+    ref = np.asarray(true_response[:n], dtype=float)
+    return float(np.sqrt(np.mean((ours - ref) ** 2)) / abs(true_response[-1]))
+
+
+def model_comparison(models: Sequence[LocalARX], engine: Network | None,
+                     published: Sequence[LocalARX]) -> pd.DataFrame:
+    """One row per identified model: structure, fit, gains (identified, true, published)."""
+    pub = {(m.path, m.op): m for m in published}
+    rows = []
+    for m in models:
+        row = {"path": m.path, "op": m.op, "ny": m.ny, "nu": m.nu, "d": m.d,
+               "fit_percent": m.quality.get("fit_percent", math.nan),
+               "gain": m.static_gain, "max_pole": m.max_pole_modulus}
+        p = pub.get((m.path, m.op))
+        if p is not None:
+            row.update(pub_ny=p.ny, pub_nu=p.nu, pub_d=p.d, pub_gain=p.static_gain)
+        if engine is not None:
+            r = small_signal_response(engine, m.op, m.path, n=400)
+            row.update(true_gain=r.gain, true_gain_lambda=r.gain_lambda,
+                       gain_error_pct=100 * (m.static_gain / r.gain - 1),
+                       step_error_pct=100 * step_error(m, r.response))
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -89,14 +89,14 @@ def command(ne, signal, cylinders, banks, revs_per_cycle, sample_time, order, se
     import json
 
     from ..excitation import (
-        SIGNALS,
         design_prbs,
-        engine_timing,
         excitation_frame,
         lambda_range,
         levels_from_lambda_band,
     )
     from ..files import display_name, write_table
+    from ..paths import path_of_signal
+    from ..timing import engine_timing
 
     if given["--low/--high"]:
         levels = (low, high)
@@ -104,13 +104,14 @@ def command(ne, signal, cylinders, banks, revs_per_cycle, sample_time, order, se
         levels = (center - amplitude, center + amplitude)
     else:
         levels = levels_from_lambda_band(
-            center=center, gain=gain, steady_output=steady_output, path=SIGNALS[signal],
+            center=center, gain=gain, steady_output=steady_output,
+            path=path_of_signal(signal),
             band=tuple(lambda_band), lambda_e=lambda_e,
         )
     timing = engine_timing(ne, cylinders=cylinders, revs_per_cycle=revs_per_cycle, banks=banks)
     design = design_prbs(
         timing=timing, signal=signal, sample_time=sample_time, order=order, settle=settle,
-        levels=levels, clock_multiple=n_r, lead=lead, periods=periods, rate=rate, seed=seed,
+        levels=levels, n_r=n_r, lead=lead, periods=periods, rate=rate, seed=seed,
     )
     frame = excitation_frame(design)
     meta = design.to_meta()

@@ -66,8 +66,9 @@ def command(
         raise click.UsageError("--candidates and -o cannot both be '-' (stdout)")
     refuse_terminal_stdout(candidates_path or "")
 
-    from ..arx import DEFAULT_REL_TOL, experiment_from_table, fit_local_model
+    from ..arx import DEFAULT_REL_TOL
     from ..files import read_table, write_table
+    from ..fit import experiment_from_table, fit_local_model
     from ..modelfiles import write_local_models
 
     experiments = [

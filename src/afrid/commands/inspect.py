@@ -26,7 +26,7 @@ def command(network_path: str, as_json: bool, plot_dir: str | None) -> None:
     import json
     import os
 
-    from ..analysis import format_summary, local_model_summary, summary_records
+    from ..inspect import format_summary, local_model_summary, summary_records
     from ..modelfiles import read_network
 
     net = read_network(network_path)

@@ -39,6 +39,7 @@ def command(model_paths, metrics_path, metrics_local_path, engine_path, no_engin
     from ..modelfiles import read_local_models, read_network
     from ..paper import published_models
     from ..report import campaign_report
+    from ..validate import model_comparison
 
     models = [m for p in model_paths for m in read_local_models(p)]
     models.sort(key=lambda m: (m.path, int(m.op[2:]) if m.op[2:].isdigit() else 0, m.op))
@@ -47,11 +48,13 @@ def command(model_paths, metrics_path, metrics_local_path, engine_path, no_engin
     elif engine_path:
         engine = read_network(engine_path)
     else:
-        from ..bench import bench_engine
+        from ..paper import bench_engine
 
         engine = bench_engine()
+    published = published_models()
     text = campaign_report(
-        models=models, published=published_models(), engine=engine,
+        models=models, published=published,
+        comparison=model_comparison(models, engine, published),
         metrics_global=read_table(metrics_path, kind="metrics").frame,
         metrics_local=read_table(metrics_local_path, kind="metrics").frame,
         figures=figures, notes=notes,

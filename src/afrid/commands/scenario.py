@@ -33,8 +33,8 @@ def command(name: str, model_path: str | None, no_simulate: bool, compare_path: 
       afrid scenario fig13 --model net.parquet --compare paper --plot fig13.png -o f13.parquet
     """
     refuse_terminal_stdout(output)
-    from ..analysis import SCENARIOS, scenario
     from ..files import Table, write_table
+    from ..scenario import SCENARIOS, scenario
     from ..simulate import simulate_table
 
     net = _network(model_path)

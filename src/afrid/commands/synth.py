@@ -78,12 +78,14 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
         ripple_lambda=ripple_lambda, ripple_bank=ripple_bank, pulsation_maf=pulsation_maf,
         seed=seed, **geometry,
     )
-    network, name = None, None
-    if model_path is not None:
+    if model_path is None:
+        from ..paper import BENCH_ENGINE, bench_engine
+
+        network, name = bench_engine(), BENCH_ENGINE
+    else:
         from ..modelfiles import read_network
 
-        network = read_network(model_path)
-        name = display_name(model_path)
+        network, name = read_network(model_path), display_name(model_path)
     run = run_bench(
         exc.frame, op=op, network=network, path=path, config=config, hold=hold,
         engine_name=name, excitation_meta=em, source=exc.source,

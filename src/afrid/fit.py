@@ -1,0 +1,248 @@
+"""Fitting one local model from preprocessed signal tables (``afrid fit``).
+
+The table level of the identification: an :class:`Experiment` is one operating point and
+path read from a signal table (its deviation variables from the steady state in the
+metadata); :func:`fit_local_model` splits estimation and validation data and runs the
+structure search of :mod:`afrid.arx` on the arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .arx import DEFAULT_REL_TOL, search_structure
+from .errors import DataError, IdentificationError, SchemaError
+from .files import Table
+from .model import LocalARX
+from .paths import path_spec
+from .validators import check_sample_time, finite, same_time, time_step
+
+__all__ = ["Experiment", "FitResult", "experiment_from_table", "fit_local_model"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Experiment:
+    """One preprocessed experiment of one path at one operating point.
+
+    ``u`` and ``y`` are the absolute input and output (air: ``tr`` and ``ma``; fuel: ``fp`` and
+    ``mf``); ``u_e``, ``y_e`` their steady state; ``ne_e``, ``tr_e`` the operating point.
+    """
+
+    op: str
+    path: str
+    u: np.ndarray
+    y: np.ndarray
+    u_e: float
+    y_e: float
+    ne_e: float
+    tr_e: float
+    sample_time: float
+    source: str = "<memory>"
+    steady: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        path_spec(self.path)
+        u = np.array(self.u, dtype=float).reshape(-1)
+        y = np.array(self.y, dtype=float).reshape(-1)
+        if u.size != y.size:
+            raise ValueError(f"u and y must have equal length, got {u.size} and {y.size}")
+        u.setflags(write=False)
+        y.setflags(write=False)
+        object.__setattr__(self, "u", u)
+        object.__setattr__(self, "y", y)
+        object.__setattr__(self, "steady", dict(self.steady))
+
+    @property
+    def du(self) -> np.ndarray:
+        return self.u - self.u_e
+
+    @property
+    def dy(self) -> np.ndarray:
+        return self.y - self.y_e
+
+
+def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
+    """The experiment ``op``/``path`` of a preprocessed signal table.
+
+    A table with string columns ``op`` and ``path`` may stack several experiments; the rows of
+    the requested one are taken. A table without them is one experiment, named by its
+    ``experiments`` metadata. The steady state comes from ``experiments["OP/path"]``.
+
+    Raises
+    ------
+    SchemaError
+        The experiment, its steady state, ``sample_time`` or a column is missing.
+    DataError
+        NaN in the used columns, or a time axis that is not strictly increasing and uniform.
+    """
+    spec = path_spec(path)
+    src = table.source
+    key = f"{op}/{path}"
+    frame = table.frame
+    experiments = table.meta.get("experiments")
+    if not isinstance(experiments, Mapping):
+        raise SchemaError(
+            f"{src}: has no 'experiments' metadata with the steady state; is it the output of "
+            "'afrid preprocess'?"
+        )
+    if "op" in frame.columns and "path" in frame.columns:
+        mask = (frame["op"].astype(str) == op) & (frame["path"].astype(str) == path)
+        if not mask.any():
+            held = sorted({f"{o}/{p}" for o, p in zip(frame["op"], frame["path"], strict=True)})
+            raise SchemaError(
+                f"{src}: holds no {key} experiment (it holds {', '.join(held) or 'none'}); "
+                "pick another --op / --path or another file"
+            )
+        frame = frame[mask]
+    elif key not in experiments:
+        raise SchemaError(
+            f"{src}: holds no {key} experiment (its metadata describes "
+            f"{', '.join(map(str, experiments)) or 'none'}); pick another --op / --path or "
+            "another file"
+        )
+    steady = experiments.get(key)
+    if not isinstance(steady, Mapping):
+        raise SchemaError(f"{src}: the 'experiments' metadata has no steady state for {key}")
+    values = {}
+    for k in ("ne_e", "tr_e", spec.u_key, spec.y_key):
+        if k not in steady:
+            raise SchemaError(f"{src}: the steady state of {key} lacks {k!r}")
+        values[k] = finite(steady[k], f"{src}: experiments[{key!r}][{k!r}]", error=SchemaError)
+    u_col, y_col = spec.input, spec.output
+    part = Table(frame=frame, meta=table.meta, source=f"{src} ({key})")
+    for col in ("time", u_col, y_col):
+        part.numeric(col, finite=True)
+    time = frame["time"].to_numpy(dtype=float)
+    if time.size < 2:
+        raise DataError(f"{src}: {key} has {time.size} sample(s); a fit needs a record")
+    ts = time_step(time, f"{src} ({key})")
+    ts_meta = table.meta.get("sample_time")
+    if ts_meta is not None:
+        declared = finite(ts_meta, f"{src}: metadata 'sample_time'", error=SchemaError)
+        check_sample_time(ts, declared, f"{src} ({key})", "the metadata's sample_time")
+        ts = declared  # the exact value, not the mean of rounded time stamps
+    return Experiment(
+        op=op, path=path, u=frame[u_col].to_numpy(dtype=float),
+        y=frame[y_col].to_numpy(dtype=float), u_e=values[spec.u_key], y_e=values[spec.y_key],
+        ne_e=values["ne_e"], tr_e=values["tr_e"], sample_time=ts, source=src, steady=steady,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitResult:
+    """The identified local model and the table of every candidate structure."""
+
+    model: LocalARX
+    candidates: pd.DataFrame
+    figures: Mapping[str, Any]
+
+
+def fit_local_model(
+    data: Sequence[Experiment],
+    *,
+    val: Sequence[Experiment] | None = None,
+    val_fraction: float = 0.3,
+    ny: int | tuple[int, int] = (1, 5),
+    nu: int | tuple[int, int] = (1, 4),
+    d: int | tuple[int, int] = (0, 8),
+    rel_tol: float = DEFAULT_REL_TOL,
+) -> FitResult:
+    """Identify the local ARX model of one path at one operating point.
+
+    Deviation variables are taken from each experiment's own steady state. With ``val``
+    (separate validation experiments) every sample of ``data`` is estimation data; without it,
+    the last ``val_fraction`` of each experiment is validation data and the part before it
+    estimation data. The model's ``u_e``, ``y_e``, ``ne_e``, ``tr_e`` are the means over
+    ``data`` (one experiment: its values); its offset is Eq. 10.
+
+    Parameters
+    ----------
+    data : sequence of Experiment
+        Estimation experiments, all of one operating point and path.
+    val : sequence of Experiment, optional
+        Validation experiments of the same operating point and path.
+    val_fraction : float
+        Share of each record used for validation when ``val`` is not given, in (0, 1).
+    ny, nu, d, rel_tol
+        As :func:`search_structure`.
+
+    Returns
+    -------
+    FitResult
+        ``model`` (quality: ``ssr_sim``, ``fit_percent``, ``n_est``, ``n_val``, ``a_std``,
+        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``), ``candidates``, ``figures``.
+
+    Raises
+    ------
+    IdentificationError
+        Experiments of different operating points, paths or sample times; see also
+        :func:`search_structure`.
+    """
+    data = list(data)
+    if not data:
+        raise ValueError("data must hold at least one experiment")
+    first = data[0]
+    val_list = list(val) if val is not None else []
+    roles = [("estimation", e) for e in data[1:]] + [("validation", e) for e in val_list]
+    for role, e in roles:
+        if (e.op, e.path) != (first.op, first.path):
+            raise IdentificationError(
+                f"{e.source}: the {role} experiment is {e.op}/{e.path}, the model is "
+                f"{first.op}/{first.path}; give experiments of one operating point and path"
+            )
+        if not same_time(e.sample_time, first.sample_time):
+            raise IdentificationError(
+                f"{e.source}: sample time {e.sample_time:g} s differs from {first.source} "
+                f"({first.sample_time:g} s); preprocess every record to one sample time"
+            )
+    if val is None:
+        if not 0.0 < float(val_fraction) < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction!r}")
+        est_u, est_y, val_u, val_y = [], [], [], []
+        for e in data:
+            n_val = int(round(val_fraction * e.u.size))
+            cut = e.u.size - n_val
+            est_u.append(e.du[:cut])
+            est_y.append(e.dy[:cut])
+            val_u.append(e.du[cut:])
+            val_y.append(e.dy[cut:])
+    else:
+        if not val_list:
+            raise ValueError("val must hold at least one experiment when given")
+        est_u, est_y = [e.du for e in data], [e.dy for e in data]
+        val_u, val_y = [e.du for e in val_list], [e.dy for e in val_list]
+    try:
+        result = search_structure(
+            est_u, est_y, val_u, val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol
+        )
+    except (IdentificationError, DataError) as exc:
+        spec = path_spec(first.path)
+        names = ", ".join(dict.fromkeys(e.source for e in data + val_list))
+        raise type(exc)(
+            f"{names} ({first.op}/{first.path}, input {spec.input!r}, output "
+            f"{spec.output!r}): {exc}"
+        ) from exc
+    est = result.chosen
+    quality = {
+        "ssr_sim": result.figures["ssr_sim"],
+        "fit_percent": result.figures["fit_percent"],
+        "n_est": est.n_est,
+        "n_val": result.figures["n_val"],
+        "a_std": est.a_std.tolist(),
+        "b_std": est.b_std.tolist(),
+        "cond": est.cond,
+        "ssr_pred": result.figures["ssr_pred"],
+        "sigma2": est.sigma2,
+    }
+    model = LocalARX(
+        a=est.a, b=est.b, d=est.d,
+        u_e=float(np.mean([e.u_e for e in data])), y_e=float(np.mean([e.y_e for e in data])),
+        ne_e=float(np.mean([e.ne_e for e in data])), tr_e=float(np.mean([e.tr_e for e in data])),
+        op=first.op, path=first.path, sample_time=first.sample_time, quality=quality,
+    )
+    return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures))

@@ -1,0 +1,76 @@
+"""Engine timing (paper Eq. 24-26): cycle and segment times, firing frequencies, clock rule.
+
+Used by the experiment design (the PRBS clock rule), the virtual bench (crank-synchronous
+ripple) and preprocessing (whole-cycle means), so it sits below all three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import DesignError
+from .validators import positive, whole
+
+__all__ = ["EngineTiming", "engine_timing"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EngineTiming:
+    """Engine time periods at one speed (paper Eq. 24-25).
+
+    Examples
+    --------
+    >>> t = engine_timing(1000, cylinders=6, banks=2)
+    >>> round(t.t_cyc, 6), round(t.t_seg, 6), round(t.min_clock, 6)
+    (0.12, 0.02, 0.04)
+    >>> t.firing_frequency, t.bank_firing_frequency
+    (50.0, 25.0)
+    """
+
+    ne: float
+    cylinders: int = 6
+    revs_per_cycle: int = 2
+    banks: int = 2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ne", positive(self.ne, "speed (ne)", error=DesignError))
+        for name in ("cylinders", "revs_per_cycle", "banks"):
+            value = whole(getattr(self, name), name, minimum=1, error=DesignError)
+            object.__setattr__(self, name, value)
+        if self.cylinders % self.banks:
+            raise DesignError(
+                f"banks must divide the number of cylinders, got {self.banks} banks for "
+                f"{self.cylinders} cylinders"
+            )
+
+    @property
+    def t_cyc(self) -> float:
+        """Duration of one engine cycle [s] (Eq. 24)."""
+        return self.revs_per_cycle * 60.0 / self.ne
+
+    @property
+    def t_seg(self) -> float:
+        """Segment time [s]: the interval between two firings of the engine (Eq. 25)."""
+        return self.t_cyc / self.cylinders
+
+    @property
+    def min_clock(self) -> float:
+        """The clock period must exceed this [s]: ``banks * T_seg`` (Eq. 26 for two banks)."""
+        return self.banks * self.t_seg
+
+    @property
+    def firing_frequency(self) -> float:
+        """Firing frequency of the whole engine [Hz] (pulses at the banks' confluence)."""
+        return 1.0 / self.t_seg
+
+    @property
+    def bank_firing_frequency(self) -> float:
+        """Firing frequency of one bank [Hz] (the lowest firing frequency in the exhaust)."""
+        return 1.0 / self.min_clock
+
+
+def engine_timing(
+    ne: float, *, cylinders: int = 6, revs_per_cycle: int = 2, banks: int = 2
+) -> EngineTiming:
+    """Engine timing at speed ``ne`` [1/min]; see :class:`EngineTiming`."""
+    return EngineTiming(ne=ne, cylinders=cylinders, revs_per_cycle=revs_per_cycle, banks=banks)
