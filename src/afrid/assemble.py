@@ -20,7 +20,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .errors import ModelError
-from .model import LocalARX, Network, PathNetwork, Validity
+from .model import SIGMA_NE, SIGMA_TR, LocalARX, Network, PathNetwork, Validity
+from .paths import LTH, PATHS
 
 SPEED_TOLERANCE = 0.05
 
@@ -30,8 +31,8 @@ __all__ = ["edge_widths", "speed_groups", "global_offsets", "assemble_path", "as
 def edge_widths(
     models: Sequence[LocalARX],
     *,
-    sigma_ne: float = 260.0,
-    sigma_tr: float = 0.4,
+    sigma_ne: float = SIGMA_NE,
+    sigma_tr: float = SIGMA_TR,
     extrapolate: str = "edges",
     overrides: Mapping[str, Mapping[str, float]] | None = None,
 ) -> tuple[Validity, ...]:
@@ -111,8 +112,8 @@ def global_offsets(path: PathNetwork) -> PathNetwork:
 def assemble_path(
     models: Sequence[LocalARX],
     *,
-    sigma_ne: float = 260.0,
-    sigma_tr: float = 0.4,
+    sigma_ne: float = SIGMA_NE,
+    sigma_tr: float = SIGMA_TR,
     extrapolate: str = "edges",
     offsets: str = "global",
     overrides: Mapping[str, Mapping[str, float]] | None = None,
@@ -134,15 +135,15 @@ def assemble_path(
 def assemble_network(
     models: Sequence[LocalARX],
     *,
-    sigma_ne: float = 260.0,
-    sigma_tr: float = 0.4,
+    sigma_ne: float = SIGMA_NE,
+    sigma_tr: float = SIGMA_TR,
     fuel_sigma_tr: float | None = None,
     delta: int = 5,
     fuel_ops: Sequence[str] | None = None,
     extrapolate: str = "edges",
     offsets: str = "global",
     overrides: Mapping[tuple[str, str], Mapping[str, float]] | None = None,
-    lth: float = 14.64,
+    lth: float = LTH,
 ) -> Network:
     """The network from local models of one or both paths.
 
@@ -173,7 +174,7 @@ def assemble_network(
         groups = speed_groups([m.ne_e for m in fuel])
         fuel_sigma_tr = math.inf if len(set(groups)) == len(groups) else sigma_tr
     by_path = {p: {op: w for (pp, op), w in (overrides or {}).items() if pp == p}
-               for p in ("air", "fuel")}
+               for p in PATHS}
     return Network(
         air=assemble_path(air, sigma_tr=sigma_tr, overrides=by_path["air"], **common)
         if air else None,

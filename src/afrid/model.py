@@ -319,7 +319,7 @@ class Network:
     fuel: PathNetwork | None = None
     delta: int = 5
     lth: float = LTH
-    meta: Mapping[str, Any] = field(default_factory=dict)
+    meta: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         if self.air is None and self.fuel is None:

@@ -1,95 +1,140 @@
-"""Local-model and network files (SPEC.md kinds ``local-model`` and ``network``).
+"""Local-model and network files (kinds ``local-model`` and ``network``, docs/contract.md).
 
 One row per local model. A network file adds the validity widths ``sigma_ne``,
 ``sigma_tr_above``, ``sigma_tr_below`` (``inf`` allowed) and carries ``sample_time``, ``lth``,
 ``delta`` and the writing afrid version in its metadata.
+
+The files are lossless: every quality figure a model carries is a column of its own (floats,
+whole numbers and lists of floats; a model without that figure has a null there), and a model
+read back compares equal (``==``) to the one written. A file without a sample time (neither a
+``sample_time`` column nor metadata) is refused, never given a default.
 """
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
 
 from . import __version__
 from .errors import ModelError, SchemaError
 from .files import Table, read_table, write_table
 from .model import LocalARX, Network, PathNetwork, Validity
+from .validators import finite, number, positive, whole, width
 
 __all__ = [
-    "local_models_to_frame",
+    "LOCAL_COLUMNS",
+    "SIGMA_COLUMNS",
+    "local_models_to_arrow",
     "local_models_from_table",
     "read_local_models",
     "write_local_models",
-    "network_to_frame",
+    "network_to_arrow",
     "network_from_table",
     "read_network",
     "write_network",
 ]
 
 LOCAL_COLUMNS = ("op", "path", "ne_e", "tr_e", "u_e", "y_e", "ny", "nu", "d", "a", "b", "c")
-QUALITY_FLOAT = ("ssr_sim", "fit_percent")
-QUALITY_INT = ("n_est", "n_val")
-QUALITY_LIST = ("a_std", "b_std")
 SIGMA_COLUMNS = ("sigma_ne", "sigma_tr_above", "sigma_tr_below")
+_STRUCTURE = (*LOCAL_COLUMNS, "sample_time")
 
 
-def local_models_to_frame(models: Sequence[LocalARX]) -> pd.DataFrame:
-    """One row per model, SPEC columns plus ``sample_time`` and the quality figures."""
-    rows = []
-    for m in models:
-        q = m.quality
-        row: dict[str, Any] = {
-            "op": m.op, "path": m.path, "ne_e": m.ne_e, "tr_e": m.tr_e, "u_e": m.u_e,
-            "y_e": m.y_e, "ny": m.ny, "nu": m.nu, "d": m.d,
-            "a": [float(x) for x in m.a], "b": [float(x) for x in m.b], "c": m.c,
-            "sample_time": m.sample_time,
-        }
-        for key in QUALITY_FLOAT:
-            row[key] = float(q.get(key, math.nan))
-        for key in QUALITY_INT:
-            row[key] = int(q.get(key, 0))
-        for key in QUALITY_LIST:
-            row[key] = [float(x) for x in q.get(key, [])]
-        rows.append(row)
-    frame = pd.DataFrame(rows)
-    for col in ("ny", "nu", "d", *QUALITY_INT):
-        frame[col] = frame[col].astype("int64")
-    return frame
-
-
-def _row_model(row: pd.Series, source: str, index: int, sample_time: float | None) -> LocalARX:
-    where = f"{source}, row {index}"
+def _quality_column(name: str, values: list[Any]) -> pa.Array:
+    """One quality figure over the models as a typed column (null where a model lacks it)."""
+    present = [v for v in values if v is not None]
+    if all(isinstance(v, (list, tuple, np.ndarray)) for v in present):
+        return pa.array([None if v is None else [float(x) for x in v] for v in values],
+                        type=pa.list_(pa.float64()))
+    if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in present):
+        return pa.array([None if v is None else int(v) for v in values], type=pa.int64())
     try:
-        a = np.asarray(row["a"], dtype=float)
-        b = np.asarray(row["b"], dtype=float)
-        ny, nu, d = int(row["ny"]), int(row["nu"]), int(row["d"])
-    except (TypeError, ValueError) as exc:
-        raise SchemaError(f"{where}: a, b must be lists of numbers and ny, nu, d integers") from exc
+        return pa.array([None if v is None else float(finite(v, name, error=ModelError))
+                         for v in values], type=pa.float64())
+    except ModelError as exc:
+        raise ModelError(
+            f"quality figure {name!r} must be finite numbers, whole numbers or lists of numbers "
+            f"({exc})"
+        ) from None
+
+
+def local_models_to_arrow(models: Sequence[LocalARX]) -> pa.Table:
+    """One row per model: the contract's columns, ``sample_time`` and every quality figure."""
+    columns: dict[str, pa.Array] = {
+        "op": pa.array([m.op for m in models], type=pa.string()),
+        "path": pa.array([m.path for m in models], type=pa.string()),
+        **{k: pa.array([getattr(m, k) for m in models], type=pa.float64())
+           for k in ("ne_e", "tr_e", "u_e", "y_e")},
+        **{k: pa.array([getattr(m, k) for m in models], type=pa.int64())
+           for k in ("ny", "nu", "d")},
+        "a": pa.array([m.a.tolist() for m in models], type=pa.list_(pa.float64())),
+        "b": pa.array([m.b.tolist() for m in models], type=pa.list_(pa.float64())),
+        "c": pa.array([m.c for m in models], type=pa.float64()),
+        "sample_time": pa.array([m.sample_time for m in models], type=pa.float64()),
+    }
+    names = list(dict.fromkeys(k for m in models for k in m.quality))
+    for name in names:
+        if name in columns or name in SIGMA_COLUMNS:
+            raise ModelError(f"quality figure {name!r} clashes with a model column; rename it")
+        columns[name] = _quality_column(name, [m.quality.get(name) for m in models])
+    return pa.table(columns)
+
+
+def _is_null(value: Any) -> bool:
+    if value is None:
+        return True
+    try:
+        return bool(np.isnan(value)) if np.ndim(value) == 0 else False
+    except TypeError:
+        return False
+
+
+def _quality_value(value: Any) -> Any:
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [float(x) for x in value]
+    return value.item() if hasattr(value, "item") else value
+
+
+def _numbers(value: Any, name: str, where: str) -> np.ndarray:
+    if isinstance(value, (str, bytes)) or np.ndim(value) != 1:
+        raise SchemaError(f"{where}: column {name!r} must be a list of numbers, got {value!r}")
+    return np.array([number(x, f"{where}: column {name!r}", error=SchemaError) for x in value],
+                    dtype=float)
+
+
+def _row_model(row: Mapping[str, Any], quality_columns: Sequence[str], where: str,
+               sample_time: Any) -> LocalARX:
+    a = _numbers(row["a"], "a", where)
+    b = _numbers(row["b"], "b", where)
+    ny, nu, d = (whole(row[k], f"{where}: column {k!r}", error=SchemaError)
+                 for k in ("ny", "nu", "d"))
     if a.size != ny or b.size != d + nu:
         raise SchemaError(
             f"{where}: len(a) must equal ny = {ny} and len(b) must equal d + nu = {d + nu}, got "
             f"{a.size} and {b.size}"
         )
-    ts = row.get("sample_time", sample_time)
-    if ts is None or (isinstance(ts, float) and math.isnan(ts)):
-        ts = sample_time if sample_time is not None else 0.1
-    quality: dict[str, Any] = {}
-    for key in QUALITY_FLOAT + QUALITY_INT:
-        if key in row and not pd.isna(row[key]):
-            quality[key] = row[key].item() if hasattr(row[key], "item") else row[key]
-    for key in QUALITY_LIST:
-        if key in row and row[key] is not None and len(row[key]):
-            quality[key] = [float(x) for x in row[key]]
+    ts = row.get("sample_time")
+    if _is_null(ts):
+        ts = sample_time
+    if ts is None:
+        raise SchemaError(
+            f"{where}: no sample time (neither a 'sample_time' column nor metadata); write the "
+            "file with afrid, or add the sample time the model was identified at"
+        )
+    quality = {k: _quality_value(row[k]) for k in quality_columns if not _is_null(row[k])}
+    values = {k: finite(row[k], f"{where}: column {k!r}", error=SchemaError)
+              for k in ("u_e", "y_e", "ne_e", "tr_e", "c")}
+    for k in ("op", "path"):
+        if not isinstance(row[k], str):
+            raise SchemaError(f"{where}: column {k!r} must be text, got {row[k]!r}")
     try:
         return LocalARX(
-            a=a, b=b, d=d, u_e=row["u_e"], y_e=row["y_e"], ne_e=row["ne_e"], tr_e=row["tr_e"],
-            c=row["c"], op=str(row["op"]), path=str(row["path"]), sample_time=float(ts),
-            quality=quality,
+            a=a, b=b, d=d, op=row["op"], path=row["path"], quality=quality,
+            sample_time=positive(ts, f"{where}: sample_time", error=SchemaError, unit="s"),
+            **values,
         )
     except ModelError as exc:
         raise ModelError(f"{where}: {exc}") from exc
@@ -101,12 +146,17 @@ def _check_columns(table: Table, columns: Iterable[str]) -> None:
         raise SchemaError(f"{table.source}: column(s) {missing} missing; is this an afrid model?")
 
 
+def _records(table: Table) -> list[dict[str, Any]]:
+    return table.frame.to_dict("records")
+
+
 def local_models_from_table(table: Table) -> list[LocalARX]:
+    """The local models of a ``local-model`` or ``network`` table (strict column types)."""
     _check_columns(table, LOCAL_COLUMNS)
+    quality = [c for c in table.frame.columns if c not in _STRUCTURE and c not in SIGMA_COLUMNS]
     ts = table.meta.get("sample_time")
-    return [
-        _row_model(row, table.source, i, ts) for i, (_, row) in enumerate(table.frame.iterrows())
-    ]
+    return [_row_model(row, quality, f"{table.source}, row {i}", ts)
+            for i, row in enumerate(_records(table))]
 
 
 def read_local_models(path: str | os.PathLike) -> list[LocalARX]:
@@ -120,17 +170,18 @@ def write_local_models(models: Sequence[LocalARX], path: str | os.PathLike, **me
         raise ModelError("no local models to write")
     meta.setdefault("sample_time", models[0].sample_time)
     meta.setdefault("afrid_version", __version__)
-    write_table(local_models_to_frame(models), path, kind="local-model", meta=meta)
+    write_table(local_models_to_arrow(models), path, kind="local-model", meta=meta)
 
 
-def network_to_frame(network: Network) -> pd.DataFrame:
-    frames = []
-    for p in network.paths():
-        f = local_models_to_frame(p.models)
-        for col in SIGMA_COLUMNS:
-            f[col] = [float(getattr(v, col)) for v in p.validities]
-        frames.append(f)
-    return pd.concat(frames, ignore_index=True)
+def network_to_arrow(network: Network) -> pa.Table:
+    """One row per local model of both paths, with the validity widths."""
+    models = [m for p in network.paths() for m in p.models]
+    validities = [v for p in network.paths() for v in p.validities]
+    table = local_models_to_arrow(models)
+    for col in SIGMA_COLUMNS:
+        table = table.append_column(col, pa.array([getattr(v, col) for v in validities],
+                                                   type=pa.float64()))
+    return table
 
 
 def network_from_table(table: Table) -> Network:
@@ -140,14 +191,15 @@ def network_from_table(table: Table) -> Network:
         if key not in meta:
             raise SchemaError(f"{table.source}: network metadata lacks {key!r}")
     models = local_models_from_table(table)
-    frame = table.frame
     paths: dict[str, tuple[list[LocalARX], list[Validity]]] = {}
-    for i, m in enumerate(models):
-        row = frame.iloc[i]
+    for i, (m, row) in enumerate(zip(models, _records(table), strict=True)):
+        where = f"{table.source}, row {i}"
+        widths = {c: width(row[c], f"{where}: column {c!r}", error=SchemaError)
+                  for c in SIGMA_COLUMNS}
         try:
-            v = Validity(ne_e=m.ne_e, tr_e=m.tr_e, **{c: float(row[c]) for c in SIGMA_COLUMNS})
+            v = Validity(ne_e=m.ne_e, tr_e=m.tr_e, **widths)
         except ModelError as exc:
-            raise ModelError(f"{table.source}, row {i}: {exc}") from exc
+            raise ModelError(f"{where}: {exc}") from exc
         paths.setdefault(m.path, ([], []))
         paths[m.path][0].append(m)
         paths[m.path][1].append(v)
@@ -156,10 +208,12 @@ def network_from_table(table: Table) -> Network:
         for name, (ms, vs) in paths.items()
     }
     extra = {k: v for k, v in meta.items() if k not in ("kind", "version", "delta", "lth")}
-    return Network(
-        air=built.get("air"), fuel=built.get("fuel"), delta=int(meta["delta"]),
-        lth=float(meta.get("lth", 14.64)), meta=extra,
-    )
+    where = f"{table.source}: metadata"
+    kwargs: dict[str, Any] = {"delta": whole(meta["delta"], f"{where} 'delta'",
+                                             error=SchemaError)}
+    if "lth" in meta:
+        kwargs["lth"] = positive(meta["lth"], f"{where} 'lth'", error=SchemaError)
+    return Network(air=built.get("air"), fuel=built.get("fuel"), meta=extra, **kwargs)
 
 
 def read_network(path: str | os.PathLike) -> Network:
@@ -179,4 +233,4 @@ def write_network(network: Network, path: str | os.PathLike, **meta: Any) -> Non
         "sample_time": network.sample_time, "lth": network.lth, "delta": network.delta,
         "afrid_version": __version__,
     }
-    write_table(network_to_frame(network), path, kind="network", meta=full)
+    write_table(network_to_arrow(network), path, kind="network", meta=full)
