@@ -7,7 +7,7 @@
 # With FROM_RAW=1 the data stage runs first: design-prbs -> synth -> preprocess for every
 # experiment (cli/make_sample_data.sh), into $OUT/data instead of the bundled sample_data/.
 #
-# Usage: cli/campaign.sh            (OUT=out, JOBS=2 by default)
+# Usage: cli/campaign.sh            (OUT=out, JOBS=2 by default; OPS="OP1 OP4 OP9" for a part)
 # Needs `afrid` on PATH (make demo puts .venv/bin first).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,7 +15,7 @@ OUT=${OUT:-out}
 JOBS=${JOBS:-2}
 DATA=sample_data
 start=$(date +%s.%N)
-mkdir -p "$OUT/models" "$OUT/plots"
+mkdir -p "$OUT/models" "$OUT/candidates" "$OUT/plots"
 
 if [ "${FROM_RAW:-0}" = 1 ]; then
     echo "== data: design-prbs, synth, preprocess (raw logs in $OUT/raw)" >&2
@@ -23,12 +23,13 @@ if [ "${FROM_RAW:-0}" = 1 ]; then
     DATA=$OUT/data
 fi
 
-OPS="OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"
+OPS=${OPS:-"OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"}
+n_ops=$(echo $OPS | wc -w)
 
-echo "== fit: 18 local models, structure by free-run simulation SSR" >&2
+echo "== fit: $((2 * n_ops)) local models, structure by free-run simulation SSR" >&2
 fit_one() {  # op path
     if ! afrid fit "$DATA/estimation/$1-$2.parquet" --op "$1" --path "$2" \
-        --candidates "$OUT/models/$1-$2.candidates.parquet" \
+        --candidates "$OUT/candidates/$1-$2.parquet" \
         -o "$OUT/models/$1-$2.parquet" 2> "$OUT/models/$1-$2.log"; then
         cat "$OUT/models/$1-$2.log" >&2
         return 1
@@ -50,15 +51,19 @@ afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets local \
 
 echo "== validate on the separate validation experiments" >&2
 afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet \
-    -o "$OUT/metrics-global.parquet" --plot-dir "$OUT/plots/global"
+    -o "$OUT/metrics-global.parquet" --plot "$OUT/plots/global"
 afrid validate --model "$OUT/network-local.parquet" "$DATA"/validation/*.parquet \
-    -o "$OUT/metrics-local.parquet" --plot-dir "$OUT/plots/local" 2>/dev/null
+    -o "$OUT/metrics-local.parquet" --plot "$OUT/plots/local" 2>/dev/null
+echo "   local offsets: metrics $OUT/metrics-local.parquet, plots $OUT/plots/local/" >&2
 
 echo "== inspect the identified network; the paper's scenarios (Fig. 13 / 14) through it" >&2
-afrid inspect "$OUT/network.parquet" --plot "$OUT/plots/network" 2> "$OUT/network.txt"
+afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network" 2> "$OUT/network.txt"
+echo "   local models: $OUT/network.txt; $(grep -c '^wrote' "$OUT/network.txt") figures in" \
+    "$OUT/plots/network/" >&2
 for sc in fig13 fig14; do
     afrid scenario "$sc" --model "$OUT/network.parquet" --compare paper \
-        --plot "$OUT/plots/$sc-identified.png" -o "$OUT/$sc-identified.parquet" 2>/dev/null
+        --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet" 2>&1 |
+        sed 's/^/   /' >&2
 done
 
 elapsed=$(python3 -c "import time; print(f'{time.time() - $start:.1f}')")
@@ -70,6 +75,6 @@ afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
     --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
     --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
     --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
-    --figure plots/fig13-identified.png --figure plots/fig14-identified.png \
+    --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
     -o "$OUT/report.md"
 echo "campaign: report $OUT/report.md, plots in $OUT/plots/ (${elapsed} s to the report)" >&2

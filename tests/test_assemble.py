@@ -87,7 +87,7 @@ def test_cli_assemble(tmp_path):
     assert net.fuel.ops == ("OP1", "OP4", "OP9") and net.meta["offsets"] == "global"
     # the same point twice
     r = CliRunner().invoke(main, ["assemble", files[0], files[0], "-o", str(tmp_path / "x")])
-    assert r.exit_code == 1 and "already in" in r.output
+    assert r.exit_code == 1 and "two air-path models for OP1" in r.output
     # different sample times in one path
     odd = LocalARX(a=[-0.5], b=[0, 0.01], d=1, u_e=4, y_e=0.15, ne_e=1200, tr_e=4, op="OP10",
                    path="air", sample_time=0.05)

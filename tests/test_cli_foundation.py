@@ -133,10 +133,10 @@ def test_unknown_option_is_usage_error(runner):
     assert res.exit_code == 2
 
 
-def test_inspect_json_and_plots(tmp_path, runner, paper_file):
+def test_inspect_json_and_plots(tmp_path, runner, paper_file, figures):
     import json
 
-    res = runner.invoke(main, ["inspect", str(paper_file), "--json", "--plot",
+    res = runner.invoke(main, ["inspect", "--model", str(paper_file), "--json", "--plot",
                                str(tmp_path / "figs")])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
@@ -145,35 +145,66 @@ def test_inspect_json_and_plots(tmp_path, runner, paper_file):
     assert all(m["stable"] for m in doc["models"])
     assert {p.name for p in (tmp_path / "figs").iterdir()} == {
         "air-steps.png", "air-weights.png", "fuel-steps.png", "fuel-weights.png"}
+    # the step figure holds one line per local model: each the model's own step response
+    net = published_network()
+    ax = figures["fuel-steps.png"].axes[0]
+    assert [line.get_label() for line in ax.get_lines()] == [
+        f"{m.op} (d={m.d})" for m in net.fuel.models]
+    for line, m in zip(ax.get_lines(), net.fuel.models, strict=True):
+        np.testing.assert_allclose(line.get_ydata(), m.step_response(len(line.get_ydata())))
+    assert "fuel path" in ax.get_title()
+    # the weights figure: one panel per air model, titled by its op, weights in [0, 1]
+    panels = [a for a in figures["air-weights.png"].axes if a.get_title()]
+    assert [a.get_title() for a in panels] == [m.op for m in net.air.models]
 
 
-def test_scenarios(tmp_path, runner):
+def test_scenarios(tmp_path, runner, figures):
     out = tmp_path / "f13.parquet"
-    png = tmp_path / "f13.png"
-    res = runner.invoke(main, ["scenario", "fig13", "-o", str(out), "--plot", str(png)])
+    res = runner.invoke(main, ["scenario", "fig13", "-o", str(out), "--plot",
+                               str(tmp_path / "plots")])
     assert res.exit_code == 0, res.output
     f = read_table(out).frame
     assert f["time"].iloc[-1] == pytest.approx(199.9)
     assert f["tr"].min() == 2 and f["tr"].max() == 10
     assert f["ne"].min() == 1000 and f["ne"].max() == 2000
     assert 0.0 < f["ma_s"].min() and f["ma_s"].max() < 0.4  # Fig. 13: between 0 and 0.4 g
-    assert png.stat().st_size > 10_000
+    assert (tmp_path / "plots" / "fig13.png").exists()
+    fig = figures["fig13.png"]
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels == ["ne [1/min]", "tr [%]", "fp [ms]", "ma_s [g/cyl]", "mf_s [g/cyl]",
+                      "lambda_s [-]"]
+    for ax, col in zip(fig.axes, ("ne", "tr", "fp", "ma_s", "mf_s", "lambda_s"), strict=True):
+        (line,) = ax.get_lines()  # no --compare: one line a panel
+        np.testing.assert_array_equal(line.get_ydata(), f[col].to_numpy())
     out14 = tmp_path / "f14.parquet"
     assert runner.invoke(main, ["scenario", "fig14", "-o", str(out14)]).exit_code == 0
     f14 = read_table(out14).frame
     assert 0.0095 < f14["mf_s"].min() and f14["mf_s"].max() < 0.0150  # Fig. 14: 0.010-0.014
 
 
-def test_scenario_compare_overlays_another_model(tmp_path, runner, paper_file):
-    png = tmp_path / "f14.png"
+def test_scenario_compare_overlays_another_model(tmp_path, runner, figures):
+    # a network that differs from the published one: its global offsets
+    other = tmp_path / "global.parquet"
+    assert runner.invoke(main, ["model", "paper", "--offsets", "global", "-o",
+                                str(other)]).exit_code == 0
     out = tmp_path / "f14.parquet"
-    res = runner.invoke(main, ["scenario", "fig14", "--model", str(paper_file), "--compare",
-                               "paper", "--plot", str(png), "-o", str(out)])
+    res = runner.invoke(main, ["scenario", "fig14", "--model", str(other), "--compare",
+                               "paper", "--plot", str(tmp_path), "-o", str(out)])
     assert res.exit_code == 0, res.output
-    assert png.stat().st_size > 10_000
-    # the file holds the --model response: the published model written to a file and the
-    # built-in one give the same outputs
     f = read_table(out).frame
     ref = simulate(published_network(), f["ne"].to_numpy(), f["tr"].to_numpy(),
                    f["fp"].to_numpy())
-    assert f["mf_s"].to_numpy() == pytest.approx(ref.mf_s, rel=1e-12)
+    mine = simulate(read_network(other), f["ne"].to_numpy(), f["tr"].to_numpy(),
+                    f["fp"].to_numpy())
+    assert f["mf_s"].to_numpy() == pytest.approx(mine.mf_s, rel=1e-12)  # the --model response
+    assert np.abs(mine.ma_s - ref.ma_s).max() > 1e-4  # the two models differ visibly
+    outputs = {ax.get_ylabel().split()[0]: ax for ax in figures["fig14.png"].axes}
+    for col in ("ma_s", "mf_s", "lambda_s"):
+        solid, dashed = outputs[col].get_lines()
+        np.testing.assert_allclose(solid.get_ydata(), getattr(mine, col), rtol=1e-12)
+        np.testing.assert_allclose(dashed.get_ydata(), getattr(ref, col), rtol=1e-12)
+        assert dashed.get_linestyle() == "--"
+        legend = [t.get_text() for t in outputs[col].get_legend().get_texts()]
+        assert legend == ["global.parquet", "paper"]
+    for col in ("ne", "tr", "fp"):  # inputs: one line, no overlay
+        assert len(outputs[col].get_lines()) == 1

@@ -145,8 +145,10 @@ def _write(tmp_path, frame, meta=None, name="bad.parquet"):
         ("other path", r"OP1-air.parquet: holds no OP1/fuel experiment"),
         ("empty range", r"--ny '5:1' is an empty range"),
         ("zero order", r"--nu must be >= 1"),
-        ("long delay", r"--delay 0:6000 reach back 6004 samples.*shorten --delay"),
-        ("long delay val", r"longer than the validation part \(--val-fraction 0.01\)"),
+        ("long delay", r"too few estimation samples.*lags up to 6004 samples.*smaller orders / "
+                       "delays"),
+        ("long delay val", r"too few validation samples: .* takes 64 samples of initial "
+                           "conditions"),
         ("val other op", r"val.parquet: holds no OP1/air experiment"),
         ("nan", r"bad.parquet \(OP1/air\): column 'tr' has 1 NaN"),
         ("constant input", r"bad.parquet \(OP1/air, input 'tr', output 'ma'\): the input is "

@@ -106,4 +106,4 @@ def test_bad_usage_exits_2(tmp_path):
 
 def test_help_has_an_example():
     result = _run("--help")
-    assert result.exit_code == 0 and "afrid import drive.mlg" in result.output
+    assert result.exit_code == 0 and "afrid import tests/data/mlg/short.mlg" in result.output

@@ -85,7 +85,7 @@ def test_cli_validate_and_report(tmp_path):
     out = tmp_path / "m.parquet"
     runner = CliRunner()
     r = runner.invoke(main, ["validate", "--model", str(model), *files, "-o", str(out),
-                             "--plot-dir", str(tmp_path / "plots"), "--json"])
+                             "--plot", str(tmp_path / "plots"), "--json"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert [e["op"] for e in doc["experiments"]] == ["OP1", "OP1", "OP2"]
@@ -104,16 +104,22 @@ def test_cli_validate_and_report(tmp_path):
     text = report.read_text()
     assert "## Global validation" in text and "| air | OP1 |" in text
     # the gain error in the report against an independent computation: the published OP1
-    # model against the bench engine's small-signal gain, which differs from the model's own
-    # because the neighbours keep about 8 % of the weight at OP1
-    from afrid.bench import small_signal_response
+    # model against the bench engine's gain, which differs from the model's own because the
+    # neighbours keep about 8 % of the weight at OP1; the engine's gain read here from a
+    # 0.01 % throttle step through the air path's recursion alone, settled over 200 s
     from afrid.paper import bench_engine
+    from afrid.simulate import simulate_path
 
-    true = small_signal_response(bench_engine(), "OP1", "air", n=400).gain
+    engine = bench_engine()
     pub = next(x for x in published_models() if x.path == "air" and x.op == "OP1")
+    tr = np.full(2000, pub.tr_e)
+    tr[20:] += 0.01
+    ma = simulate_path(engine.air, tr, np.full(2000, pub.ne_e), tr, engine.delta)
+    true = (ma[-1] - ma[19]) / 0.01
     row = next(line for line in text.splitlines() if line.startswith("| air | OP1 | 4 |"))
-    gain_err = float(row.split("|")[9])
-    assert gain_err == pytest.approx(100 * (pub.static_gain / true - 1), abs=0.006)
+    cells = [c.strip() for c in row.split("|")]
+    assert float(cells[8]) == pytest.approx(true, abs=5e-6)  # true_gain, 5 decimals
+    assert float(cells[9]) == pytest.approx(100 * (pub.static_gain / true - 1), abs=0.006)
 
 
 @pytest.mark.parametrize(("drop", "match"), [

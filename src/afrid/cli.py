@@ -7,6 +7,9 @@ imported by the command that needs them, not by the group.
 from __future__ import annotations
 
 import importlib
+import os
+import signal
+import sys
 
 import click
 
@@ -43,13 +46,9 @@ class LazyGroup(click.Group):
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         if cmd_name in self.lazy:
+            # a broken import is a bug to see, never "No such command": no except here
             module, attr = self.lazy[cmd_name].split(":")
-            try:
-                return getattr(importlib.import_module(module), attr)
-            except ModuleNotFoundError as exc:
-                if exc.name != module:
-                    raise
-                return None  # a stage not built in this version
+            return getattr(importlib.import_module(module), attr)
         return super().get_command(ctx, cmd_name)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
@@ -75,21 +74,45 @@ SUMMARIES = {
 }
 
 
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM / SIGHUP: remove the temporary output being written, then die of the signal."""
+    files = sys.modules.get("afrid.files")  # loaded only if the command writes files
+    if files is not None:
+        files.remove_pending()
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+
+
+def _install_signal_cleanup() -> None:
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _terminate)
+
+
+_EXAMPLES = """
+\b
+Examples:
+  afrid model paper -o paper.parquet
+  afrid fit sample_data/estimation/OP1-air.parquet --op OP1 --path air -o OP1-air.parquet
+  afrid fit sample_data/estimation/OP1-fuel.parquet --op OP1 --path fuel -o OP1-fuel.parquet
+  afrid assemble OP1-air.parquet OP1-fuel.parquet -o net.parquet
+  afrid validate --model net.parquet sample_data/validation/OP1-air.parquet --plot plots \\
+      -o metrics.parquet
+"""
+
+
 @click.group(
     cls=LazyGroup,
     lazy=COMMANDS,
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+    epilog=_EXAMPLES,
 )
 @click.version_option(__version__, prog_name="afrid")
 def main() -> None:
     """afrid: identify air-fuel-ratio dynamics as a network of local ARX models.
 
-    \b
-    A campaign, stage by stage (every file is Parquet):
-      afrid design-prbs --speed 1000 --signal tr --low 3.61 --high 4.21 -o exc.parquet
-      afrid synth --model engine.parquet --op OP1 --path air --excitation exc.parquet -o raw.parquet
-      afrid preprocess raw.parquet --op OP1 --path air -o OP1-air.parquet
-      afrid fit OP1-air.parquet --op OP1 --path air -o OP1-air.model.parquet
-      afrid assemble models/*.model.parquet -o net.parquet
-      afrid validate --model net.parquet OP1-air.parquet --plot-dir plots/
+    Every file is Parquet; each stage of a campaign is a subcommand (design-prbs, synth,
+    preprocess, fit, assemble, validate, ...), so stages chain in shell pipelines. Data goes
+    to stdout (-o -) or -o FILE, messages to stderr. The conventions: docs/contract.md.
     """
+    _install_signal_cleanup()

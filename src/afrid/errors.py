@@ -15,6 +15,7 @@ __all__ = [
     "DesignError",
     "LogFormatError",
     "PathError",
+    "OutputError",
 ]
 
 
@@ -52,3 +53,7 @@ class LogFormatError(AfridError, ValueError):
 
 class PathError(AfridError, ValueError):
     """A path name that is neither ``air`` nor ``fuel`` (or a signal that drives neither)."""
+
+
+class OutputError(AfridError, OSError):
+    """An output cannot be written (a folder, a missing or read-only folder, a full disk)."""

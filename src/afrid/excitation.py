@@ -32,6 +32,7 @@ __all__ = [
     "clock_multiple",
     "order_for_settle",
     "levels_from_lambda_band",
+    "prbs_levels",
     "prbs_bits",
     "design_prbs",
     "excitation_frame",
@@ -146,6 +147,53 @@ def register_order(order: object) -> int:
     return order
 
 
+def prbs_levels(
+    *,
+    signal: str,
+    low: float | None = None,
+    high: float | None = None,
+    center: float | None = None,
+    amplitude: float | None = None,
+    lambda_band: tuple[float, float] | None = None,
+    gain: float | None = None,
+    steady_output: float | None = None,
+    lambda_e: float = 1.0,
+) -> tuple[float, float]:
+    """The PRBS levels given one of three ways: ``low`` and ``high``; ``center`` and
+    ``amplitude``; ``center`` and ``lambda_band`` (with ``gain`` and ``steady_output``, see
+    :func:`levels_from_lambda_band`).
+
+    Raises
+    ------
+    DesignError
+        No way or more than one way is given, or a way is incomplete.
+
+    Examples
+    --------
+    >>> prbs_levels(signal="tr", center=3.91, amplitude=0.2)
+    (3.71, 4.11)
+    """
+    ways = {"low/high": low is not None or high is not None,
+            "amplitude": amplitude is not None, "lambda band": lambda_band is not None}
+    if sum(ways.values()) != 1:
+        raise DesignError("give the levels one way: low and high, center and amplitude, or "
+                          "center and lambda band")
+    if ways["low/high"]:
+        if low is None or high is None or center is not None:
+            raise DesignError("low and high go together (without center)")
+        return float(low), float(high)
+    if center is None:
+        raise DesignError("an amplitude or a lambda band needs a center")
+    if ways["amplitude"]:
+        return center - amplitude, center + amplitude  # type: ignore[operator]
+    if gain is None or steady_output is None:
+        raise DesignError("a lambda band needs the gain and the steady output mass")
+    return levels_from_lambda_band(center=center, gain=gain, steady_output=steady_output,
+                                   path=path_of_signal(signal),
+                                   band=tuple(lambda_band),  # type: ignore[arg-type]
+                                   lambda_e=lambda_e)
+
+
 def prbs_bits(order: int, state: Sequence[int] | int | None = None) -> np.ndarray:
     """One period (``2^order - 1`` bits, 0/1) of a maximum-length sequence.
 
@@ -228,6 +276,12 @@ class PrbsDesign:
     @property
     def duration(self) -> float:
         return (self.lead_samples + self.bits_total * self.n_r) * self.sample_time
+
+    @property
+    def n_samples(self) -> int:
+        """Rows of the excitation table at ``rate`` (known before anything is allocated)."""
+        return (self.lead_samples + self.bits_total * self.n_r) * round(
+            self.rate * self.sample_time)
 
     @property
     def path(self) -> str:
@@ -369,8 +423,21 @@ def model_rate_signal(design: PrbsDesign) -> np.ndarray:
     return np.concatenate([np.full(design.lead_samples, design.mid), held])
 
 
-def excitation_frame(design: PrbsDesign) -> pd.DataFrame:
-    """The excitation table: ``time`` and the command column, at ``design.rate``."""
+def excitation_frame(design: PrbsDesign, *, max_samples: int | None = None) -> pd.DataFrame:
+    """The excitation table: ``time`` and the command column, at ``design.rate``.
+
+    Raises
+    ------
+    DesignError
+        The table, or one period of the sequence, would exceed ``max_samples`` rows.
+    """
+    size = max(design.n_samples, design.period_bits)
+    if max_samples is not None and size > max_samples:
+        raise DesignError(
+            f"order {design.order} asks for {size:,} samples ({design.period_bits:,} bits a "
+            f"period, {design.n_samples:,} rows), more than the limit of {max_samples:,}; "
+            "lower the order or raise --max-samples"
+        )
     per = round(design.rate * design.sample_time)
     values = np.repeat(model_rate_signal(design), per)
     time = np.arange(values.size) / design.rate

@@ -1,19 +1,27 @@
-"""Parquet files: the kinds of SPEC.md, the ``afrid`` metadata, strict reads, atomic writes.
+"""Parquet files: the kinds of docs/contract.md, the ``afrid`` metadata, strict reads, writes.
 
 Every file afrid reads or writes is Parquet. afrid's own facts about a file live in the
 key-value metadata under the key ``afrid`` as a JSON object with at least ``kind`` and
 ``version``. ``-`` as a path means stdin (read) or stdout (write).
 
-Writes are atomic: the table goes to a temporary file beside the target, which is renamed into
-place only once it is complete, so a failed run never leaves a partial file or destroys a good
-one.
+Reads are strict at the boundary: the columns afrid knows (``time``, ``ne``, ``a``, ``op``
+...) and the metadata it uses (``version``, ``sample_time``, ``delta``, ``lth``,
+``experiments``) must have their types, or the file is refused with a :class:`SchemaError`
+naming the column or key; nothing past this module sees a timestamp ``time`` or a string
+``sigma_ne``.
+
+Writes are atomic: the data goes to a temporary file beside the target, which is renamed into
+place only once it is complete, so a failed or interrupted run never leaves a partial file or
+destroys a good one (see :func:`write_bytes` for pipes, devices, symlinks and modes).
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import stat
 import sys
 import tempfile
 from collections.abc import Iterable, Mapping
@@ -26,7 +34,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import DataError, FileFormatError, SchemaError
+from .errors import DataError, FileFormatError, OutputError, SchemaError
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -35,18 +43,126 @@ __all__ = [
     "ArrowTable",
     "read_table",
     "write_table",
+    "write_text",
+    "write_bytes",
+    "check_output",
+    "remove_pending",
     "require_columns",
     "display_name",
+    "one_line",
+    "COLUMN_TYPES",
 ]
 
 SCHEMA_VERSION = 1
 METADATA_KEY = b"afrid"
 KINDS = ("signals", "excitation", "local-model", "network", "candidates", "metrics")
+_NEVER_EMPTY = ("excitation", "local-model", "network", "candidates", "metrics")
 
 
-def display_name(path: str | os.PathLike) -> str:
-    """The name used for a path in messages (``<stdin>`` / ``<stdout>`` for ``-``)."""
-    return "<stdin>" if str(path) == "-" else str(path)
+def display_name(path: str | os.PathLike, *, output: bool = False) -> str:
+    """The name used for a path in messages (``<stdin>``, or ``<stdout>`` for an output)."""
+    if str(path) == "-":
+        return "<stdout>" if output else "<stdin>"
+    return str(path)
+
+
+def one_line(text: Any) -> str:
+    """``text`` on one line (Arrow's and the OS's messages may span several)."""
+    return " ".join(str(text).split())
+
+
+#: the columns afrid knows, by type: whatever file they are in, they must have this type
+COLUMN_TYPES: dict[str, str] = {
+    **dict.fromkeys(
+        ("time", "ne", "tr", "fp", "lambda", "maf", "ma", "mf", "ma_s", "mf_s", "lambda_s",
+         "mass_s", "ne_e", "tr_e", "u_e", "y_e", "c", "sigma_ne", "sigma_tr_above",
+         "sigma_tr_below", "ssr_sim", "ssr_pred", "fit_percent", "rmse", "bias",
+         "max_abs_error", "sample_time"), "number"),
+    **dict.fromkeys(("ny", "nu", "d", "n_est", "n_val"), "integer"),
+    **dict.fromkeys(("op", "path"), "string"),
+    **dict.fromkeys(("a", "b", "a_std", "b_std"), "numbers"),
+}
+
+_TYPE_WORDS = {"number": "numeric (float or integer)", "integer": "integer",
+               "string": "text", "numbers": "a list of numbers"}
+
+
+def _value_type(dtype: pa.DataType) -> pa.DataType:
+    return dtype.value_type if pa.types.is_dictionary(dtype) else dtype
+
+
+def _is_number(dtype: pa.DataType) -> bool:
+    dtype = _value_type(dtype)
+    return pa.types.is_integer(dtype) or pa.types.is_floating(dtype)
+
+
+def _type_ok(rule: str, dtype: pa.DataType) -> bool:
+    dtype = _value_type(dtype)
+    if rule == "number":
+        return _is_number(dtype)
+    if rule == "integer":
+        return pa.types.is_integer(dtype)
+    if rule == "string":
+        return pa.types.is_string(dtype) or pa.types.is_large_string(dtype)
+    if pa.types.is_list(dtype) or pa.types.is_large_list(dtype) or \
+            pa.types.is_fixed_size_list(dtype):
+        return _is_number(dtype.value_type) or pa.types.is_null(dtype.value_type)
+    return False
+
+
+def _check_columns(data: pa.Table, name: str) -> None:
+    """Every known column has its type, and text columns have no missing values."""
+    for col, column in zip(data.column_names, data.columns, strict=True):
+        rule = COLUMN_TYPES.get(col)
+        if rule is None:
+            continue
+        if not _type_ok(rule, column.type):
+            hint = "; give seconds as numbers" if col == "time" else ""
+            raise SchemaError(
+                f"{name}: column {col!r} must be {_TYPE_WORDS[rule]}, got {column.type}{hint}"
+            )
+        if rule == "string" and column.null_count:
+            raise SchemaError(
+                f"{name}: column {col!r} has {column.null_count} missing value(s); every row "
+                f"needs its {col}"
+            )
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_meta(meta: Mapping[str, Any], name: str) -> None:
+    """The metadata keys afrid uses have their types (JSON booleans are not numbers)."""
+    def bad(key: str, rule: str) -> SchemaError:
+        return SchemaError(
+            f"{name}: the 'afrid' metadata {key!r} must be {rule}, got {meta[key]!r}; write "
+            "the file again with afrid"
+        )
+
+    version = meta.get("version")
+    if type(version) is not int or version < 1:
+        raise SchemaError(f"{name}: the 'afrid' metadata has no integer 'version' >= 1")
+    if "kind" in meta and not isinstance(meta["kind"], str):
+        raise bad("kind", "a string")
+    for key in ("sample_time", "lth"):  # null: not known (an import of an empty log)
+        if meta.get(key) is not None and not (_is_real(meta[key]) and math.isfinite(meta[key])
+                                              and meta[key] > 0):
+            raise bad(key, "a positive number")
+    if "delta" in meta and not (type(meta["delta"]) is int and meta["delta"] >= 0):
+        raise bad("delta", "a whole number >= 0")
+    if "experiments" in meta:
+        exps = meta["experiments"]
+        if not isinstance(exps, dict) or not all(isinstance(e, dict) for e in exps.values()):
+            raise bad("experiments", 'an object {"OP1/air": {...}, ...}')
+        for key, e in exps.items():
+            for field_name, value in e.items():
+                if field_name in COLUMN_TYPES and COLUMN_TYPES[field_name] == "number" \
+                        and not _is_real(value):
+                    raise SchemaError(
+                        f"{name}: the 'afrid' metadata experiments[{key!r}][{field_name!r}] "
+                        f"must be a number, got {value!r}"
+                    )
 
 
 def _numeric(values: Any, dtype: Any, source: str, col: str, finite: bool) -> np.ndarray:
@@ -161,8 +277,8 @@ def _read_arrow(path: str | os.PathLike) -> pa.Table:
         raise
     except (pa.ArrowException, OSError, ValueError) as exc:
         raise FileFormatError(
-            f"{name}: cannot be read as Parquet ({exc}); the file may be truncated or not "
-            "Parquet: write it again"
+            f"{name}: cannot be read as Parquet ({one_line(exc)}); the file may be truncated "
+            "or not Parquet: write it again"
         ) from exc
 
 
@@ -172,8 +288,10 @@ def _decode_meta(schema: pa.Schema, name: str) -> dict[str, Any]:
         return {}
     try:
         meta = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise SchemaError(f"{name}: the 'afrid' metadata is not valid JSON ({exc})") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SchemaError(
+            f"{name}: the 'afrid' metadata is not valid JSON ({one_line(exc)})"
+        ) from exc
     if not isinstance(meta, dict):
         raise SchemaError(f"{name}: the 'afrid' metadata must be a JSON object")
     return meta
@@ -185,6 +303,7 @@ def read_table(
     kind: str | Iterable[str] | None = None,
     require_meta: bool = False,
     arrow: bool = False,
+    min_rows: int = 0,
 ) -> Table | ArrowTable:
     """Read a Parquet file and check its ``afrid`` kind and schema version.
 
@@ -199,21 +318,24 @@ def read_table(
         Refuse a file without ``afrid`` metadata.
     arrow
         Keep the data in Arrow form (:class:`ArrowTable`), skipping the pandas conversion.
+    min_rows
+        Refuse a table with fewer rows (a model, metrics or excitation file always needs one:
+        an empty log is a valid import, an empty experiment is not).
 
     Raises
     ------
     FileFormatError
         The file is missing or not readable as Parquet.
     SchemaError
-        Wrong kind, missing metadata or a newer schema version.
+        Wrong kind, missing metadata, a newer schema version, no rows, a known column or
+        metadata key of the wrong type (:data:`COLUMN_TYPES`).
     """
     name = display_name(path)
     data = _read_arrow(path)
     meta = _decode_meta(data.schema, name)
     if meta:
-        version = meta.get("version")
-        if not isinstance(version, int):
-            raise SchemaError(f"{name}: the 'afrid' metadata has no integer 'version'")
+        _check_meta(meta, name)
+        version = meta["version"]
         if version > SCHEMA_VERSION:
             raise SchemaError(
                 f"{name}: written with schema version {version}, this afrid reads up to "
@@ -231,9 +353,19 @@ def read_table(
             raise SchemaError(
                 f"{name}: is a {found!r} file, expected {' or '.join(repr(k) for k in kinds)}"
             )
+    _check_columns(data, name)
+    if meta.get("kind") in _NEVER_EMPTY:
+        min_rows = max(min_rows, 1)
+    if data.num_rows < min_rows:
+        raise SchemaError(f"{name}: has {data.num_rows} row(s), at least {min_rows} needed; "
+                          "give a file with data")
     if arrow:
         return ArrowTable(arrow=data, meta=meta, source=name)
-    return Table(frame=data.to_pandas(), meta=meta, source=name)
+    try:
+        frame = data.to_pandas()
+    except (pa.ArrowException, ValueError, TypeError, OverflowError) as exc:
+        raise SchemaError(f"{name}: cannot be converted ({one_line(exc)})") from exc
+    return Table(frame=frame, meta=meta, source=name)
 
 
 def require_columns(
@@ -303,30 +435,188 @@ def write_table(
 ) -> None:
     """Write ``frame`` as Parquet with ``afrid`` metadata, atomically (``-`` for stdout).
 
-    The ``afrid`` metadata is ``{"kind": kind, "version": SCHEMA_VERSION, **meta}``.
+    The ``afrid`` metadata is ``{"kind": kind, "version": SCHEMA_VERSION, **meta}``. The
+    output rules are those of :func:`write_bytes`.
+
+    Raises
+    ------
+    SchemaError
+        The metadata holds NaN or a value JSON cannot hold, or a column cannot be converted.
+    OutputError
+        The output cannot be written (see :func:`check_output`).
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    check_output(path)
     full = {**dict(meta or {}), "kind": kind, "version": SCHEMA_VERSION}
     try:
         arrow = _to_arrow(frame, full)
-    except ValueError as exc:  # NaN/inf in metadata or unconvertible columns
-        raise SchemaError(f"{display_name(path)}: cannot be written ({exc})") from exc
-    options = _encoding_options(arrow)
-    if str(path) == "-":
-        buf = io.BytesIO()
-        pq.write_table(arrow, buf, **options)
-        sys.stdout.buffer.write(buf.getvalue())
-        sys.stdout.buffer.flush()
-        return
-    target = Path(path)
-    if target.parent and not target.parent.exists():
-        raise FileFormatError(f"{target}: the folder {target.parent} does not exist; create it")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    except (ValueError, TypeError, pa.ArrowException) as exc:
+        raise SchemaError(
+            f"{display_name(path, output=True)}: cannot be written ({one_line(exc)})"
+        ) from exc
+    buf = io.BytesIO()
+    pq.write_table(arrow, buf, **_encoding_options(arrow))
+    write_bytes(buf.getvalue(), path)
+
+
+def write_text(text: str, path: str | os.PathLike) -> None:
+    """Write ``text`` (UTF-8) with the output rules of :func:`write_bytes` (``-``: stdout)."""
+    write_bytes(text.encode("utf-8"), path)
+
+
+# --- outputs: checks before the work, atomic replacement, modes, signals -----------------
+
+#: temporary files being written; removed by :func:`remove_pending` (the CLI's signal handler)
+_PENDING: set[str] = set()
+
+
+def remove_pending() -> None:
+    """Remove every temporary output being written (called on SIGTERM / SIGHUP)."""
+    for tmp in list(_PENDING):
+        _unlink(tmp)
+        _PENDING.discard(tmp)
+
+
+def _unlink(path: str) -> None:
     try:
-        pq.write_table(arrow, tmp, **options)
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _is_stream(st: os.stat_result) -> bool:
+    return stat.S_ISFIFO(st.st_mode) or stat.S_ISCHR(st.st_mode)
+
+
+def _stat(path: str) -> os.stat_result | None:
+    try:
+        return os.stat(path)  # follows symlinks
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({one_line(exc.strerror or exc)})") from None
+
+
+def check_output(path: str | os.PathLike) -> None:
+    """Refuse an output path that cannot be written, before any work is done.
+
+    Accepted: ``-`` (stdout), a new file in an existing writable folder, an existing regular
+    file (replaced atomically), a symlink to one of these (the link is followed: its target is
+    replaced and the link stays), a named pipe or a character device (written through, not
+    replaced).
+
+    Raises
+    ------
+    OutputError
+        The path is a directory or another kind of special file, its folder is missing, is
+        not a folder or is not writable.
+    """
+    if str(path) == "-":
+        return
+    name = str(path)
+    st = _stat(name)
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{name}: is a directory; give a file name inside it")
+        if _is_stream(st):
+            if not os.access(name, os.W_OK):
+                raise OutputError(f"{name}: is not writable")
+            return
+        if not stat.S_ISREG(st.st_mode):
+            raise OutputError(f"{name}: is not a regular file, a pipe or a device; give a file")
+    target = os.path.realpath(name)
+    folder = os.path.dirname(target)
+    shown = os.path.dirname(name) or "." if not os.path.islink(name) else folder
+    if not os.path.exists(folder):
+        raise OutputError(f"{name}: the folder {shown} does not exist; create it first")
+    if not os.path.isdir(folder):
+        raise OutputError(f"{name}: {shown} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(
+            f"{name}: the folder {shown} is not writable (read-only or no permission)"
+        )
+
+
+def write_bytes(data: bytes, path: str | os.PathLike) -> None:
+    """Write ``data`` to ``path``: atomically for files, through for pipes and devices.
+
+    ``-`` is stdout. A regular file is written to a temporary file beside the target and
+    renamed into place when complete, so a failed or interrupted run leaves neither a partial
+    file nor the temporary one. A new file gets mode ``0666 & ~umask``, a replaced file keeps
+    its mode. A symlink is followed. A named pipe or character device (``/dev/stdout``) is
+    opened and written, never replaced.
+
+    Raises
+    ------
+    OutputError
+        The path cannot be written, the disk is full, stdout is closed.
+    """
+    if str(path) == "-":
+        _write_stdout(data)
+        return
+    name = str(path)
+    check_output(name)
+    st = _stat(name)
+    if st is not None and _is_stream(st):
+        try:
+            with open(name, "wb") as fh:
+                fh.write(data)
+        except OSError as exc:
+            raise OutputError(f"{name}: cannot be written ({one_line(exc.strerror or exc)})"
+                              ) from None
+        return
+    target = os.path.realpath(name)
+    mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask()
+    folder, base = os.path.split(target)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"{name}: cannot be written ({one_line(exc.strerror or exc)})"
+                          ) from None
+    _PENDING.add(tmp)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            os.fchmod(fh.fileno(), mode)
         os.replace(tmp, target)
+    except OSError as exc:
+        _unlink(tmp)
+        raise OutputError(f"{name}: cannot be written ({one_line(exc.strerror or exc)})"
+                          ) from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        _unlink(tmp)
         raise
+    finally:
+        _PENDING.discard(tmp)
+
+
+def _write_stdout(data: bytes) -> None:
+    stream = getattr(sys.stdout, "buffer", None) if sys.stdout is not None else None
+    if stream is None:
+        raise OutputError("<stdout>: is closed; give -o FILE")
+    try:
+        stream.write(data)
+        stream.flush()
+    except (OSError, ValueError) as exc:  # a full disk, a closed pipe, a closed stream
+        _silence_stdout()
+        reason = getattr(exc, "strerror", None) or exc
+        raise OutputError(f"<stdout>: cannot be written ({one_line(reason)}); give -o FILE"
+                          ) from None
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's last flush does not fail again."""
+    try:
+        fd = sys.stdout.fileno()
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass

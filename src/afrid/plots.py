@@ -1,37 +1,46 @@
-"""Every figure afrid draws; matplotlib is imported here only (Agg backend, files only)."""
+"""Every figure afrid draws; matplotlib is imported here only.
+
+One convention: each ``plot_*`` function builds and returns a :class:`matplotlib.figure.Figure`
+(no pyplot, no backend switch, no global state: importing afrid in a notebook leaves the
+notebook's backend alone), and :func:`save_figure` writes one atomically as PNG with the
+output rules of :func:`afrid.files.write_bytes`. Tests read titles, labels and line data from
+the returned figures.
+"""
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Sequence
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from .model import Network, PathNetwork
 
-from .model import Network, PathNetwork  # noqa: E402
-
-__all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation"]
+__all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation",
+           "plot_psd", "network_figures", "save_figure", "DPI"]
 
 _UNITS = {"air": ("tr [%]", "ma [g/cyl]"), "fuel": ("fp [ms]", "mf [g/cyl]")}
+DPI = 110
 
 
-def _save(fig: plt.Figure, path: str | os.PathLike) -> None:
-    fig.tight_layout()
-    tmp = f"{path}.tmp.png"
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+def save_figure(fig: Figure, path: str | os.PathLike) -> None:
+    """Write ``fig`` as PNG to ``path`` atomically (a failed run leaves no partial file)."""
+    from .files import write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    write_bytes(buf.getvalue(), path)
 
 
-def plot_step_responses(path: PathNetwork, out: str | os.PathLike, seconds: float = 3.5) -> None:
+def plot_step_responses(path: PathNetwork, seconds: float = 3.5) -> Figure:
     """Unit step responses of every local model of a path (as the paper's Fig. 6b / 7b)."""
     n = int(round(seconds / path.sample_time)) + 1
     t = np.arange(n) * path.sample_time
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     for m in path.models:
         ax.step(t, m.step_response(n), where="post", label=f"{m.op} (d={m.d})")
     u, y = _UNITS[path.path]
@@ -40,10 +49,11 @@ def plot_step_responses(path: PathNetwork, out: str | os.PathLike, seconds: floa
     ax.set_title(f"{path.path} path: step responses of the local models")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=3)
-    _save(fig, out)
+    fig.tight_layout()
+    return fig
 
 
-def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
+def plot_weights(path: PathNetwork) -> Figure:
     """Normalised weighting functions over (ne, tr) (as the paper's Fig. 8 / 9)."""
     ne_c = np.array([v.ne_e for v in path.validities])
     tr_c = np.array([v.tr_e for v in path.validities])
@@ -54,8 +64,8 @@ def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
     n = len(path.models)
     cols = 3 if n > 3 else n
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), squeeze=False,
-                             sharex=True, sharey=True)
+    fig = Figure(figsize=(3.4 * cols, 2.8 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
     levels = np.linspace(0, 1, 11)
     for h, (ax, m) in enumerate(zip(axes.flat, path.models, strict=False)):
         cs = ax.contourf(NE, TR, W[..., h], levels=levels, cmap="viridis")
@@ -71,21 +81,20 @@ def plot_weights(path: PathNetwork, out: str | os.PathLike) -> None:
         ax.set_ylabel("tr(k-delta) [%]", fontsize=8)
     fig.colorbar(cs, ax=axes, shrink=0.8, label="normalised weight")
     fig.suptitle(f"{path.path} path: normalised validity functions (Fig. 8 / 9)")
-    fig.savefig(f"{out}.tmp.png", dpi=110)
-    plt.close(fig)
-    os.replace(f"{out}.tmp.png", out)
+    return fig
 
 
-def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "",
+def plot_scenario(frame: pd.DataFrame, title: str = "",
                   reference: pd.DataFrame | None = None, labels: tuple[str, str] = ("", "")
-                  ) -> None:
+                  ) -> Figure:
     """Inputs and simulated outputs of a scenario (as the paper's Fig. 13 / 14).
 
     ``reference`` (the same scenario through another model) is drawn dashed over the outputs;
     ``labels`` name the two models in the legend.
     """
     cols = [c for c in ("ne", "tr", "fp", "ma_s", "mf_s", "lambda_s") if c in frame]
-    fig, axes = plt.subplots(len(cols), 1, figsize=(8, 1.6 * len(cols)), sharex=True)
+    fig = Figure(figsize=(8, 1.6 * len(cols)))
+    axes = fig.subplots(len(cols), 1, sharex=True)
     names = {"ne": "ne [1/min]", "tr": "tr [%]", "fp": "fp [ms]", "ma_s": "ma_s [g/cyl]",
              "mf_s": "mf_s [g/cyl]", "lambda_s": "lambda_s [-]"}
     for ax, col in zip(np.atleast_1d(axes), cols, strict=True):
@@ -99,12 +108,11 @@ def plot_scenario(frame: pd.DataFrame, out: str | os.PathLike, title: str = "",
     np.atleast_1d(axes)[-1].set_xlabel("time [s]")
     if title:
         fig.suptitle(title)
-    _save(fig, out)
+    fig.tight_layout()
+    return fig
 
 
-def plot_validation(
-    results: Sequence[tuple[str, pd.DataFrame, dict]], out: str | os.PathLike, title: str
-) -> None:
+def plot_validation(results: Sequence[tuple[str, pd.DataFrame, dict]], title: str) -> Figure:
     """Measured and simulated lambda, one panel per experiment (as the paper's Fig. 11 / 12).
 
     ``results`` holds ``(key, frame with time, lambda, lambda_s, metrics)`` per experiment.
@@ -112,7 +120,8 @@ def plot_validation(
     n = len(results)
     cols = 3 if n > 4 else max(n, 1)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.4 * rows), squeeze=False)
+    fig = Figure(figsize=(4.2 * cols, 2.4 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     for ax, (key, frame, metrics) in zip(axes.flat, results, strict=False):
         ax.plot(frame["time"], frame["lambda"], lw=0.8, label="measured")
         ax.plot(frame["time"], frame["lambda_s"], lw=0.8, label="simulated")
@@ -125,15 +134,34 @@ def plot_validation(
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7)
     fig.suptitle(title)
-    _save(fig, out)
+    fig.tight_layout()
+    return fig
 
 
-def network_figures(network: Network, folder: str | os.PathLike) -> list[str]:
-    """Step responses and weights of every path of a network into ``folder``; their paths."""
-    written = []
+def network_figures(network: Network) -> dict[str, Figure]:
+    """Step responses and weights of every path: ``{"air-steps.png": Figure, ...}``."""
+    out = {}
     for p in network.paths():
-        for name, fn in (("steps", plot_step_responses), ("weights", plot_weights)):
-            target = os.path.join(folder, f"{p.path}-{name}.png")
-            fn(p, target)
-            written.append(target)
-    return written
+        out[f"{p.path}-steps.png"] = plot_step_responses(p)
+        out[f"{p.path}-weights.png"] = plot_weights(p)
+    return out
+
+
+def plot_psd(signals: Sequence[tuple[str, np.ndarray, float]]) -> Figure:
+    """Welch power spectral density of each ``(label, values, rate)`` on a log scale
+    (as the paper's Fig. 10)."""
+    from .excitation import excitation_psd
+
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    for label, values, rate in signals:
+        f, pxx = excitation_psd(values, rate)
+        keep = (f > 0) & (f <= min(rate / 2, 5.0 if rate >= 10 else rate / 2))
+        ax.semilogy(f[keep], np.maximum(pxx[keep], 1e-12), label=label)
+    ax.set_xlabel("Frequency (Hz)")
+    ax.set_ylabel("Power spectral density (unit$^2$/Hz)")
+    ax.set_title("PRBS power spectral density (Welch)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig

@@ -500,7 +500,13 @@ def preprocess(
 
 def merge(results: Sequence[Preprocessed], *, sources: Sequence[str] | None = None
           ) -> Preprocessed:
-    """Stack several preprocessed results (one file per experiment) into one table."""
+    """Stack several preprocessed results (one file per experiment) into one table.
+
+    Raises
+    ------
+    DataError
+        An experiment appears twice, or the results have different sample times.
+    """
     experiments: dict[str, Any] = {}
     for i, r in enumerate(results):
         for key, exp in r.experiments.items():
@@ -513,6 +519,12 @@ def merge(results: Sequence[Preprocessed], *, sources: Sequence[str] | None = No
             experiments[key] = exp
     if not results:
         raise DataError("no input to preprocess")
+    times = {float(r.meta["sample_time"]) for r in results}
+    if len(times) > 1:
+        listed = ", ".join(f"{t:g} s" for t in sorted(times))
+        raise DataError(
+            f"the inputs have different sample times ({listed}); give one (--sample-time)"
+        )
     frame = pd.concat([r.frame for r in results], ignore_index=True)
     meta = dict(results[0].meta)
     meta["experiments"] = experiments

@@ -19,14 +19,33 @@ def _ramps(knots: list[tuple[float, float]], t: np.ndarray) -> np.ndarray:
     return np.interp(t, kt, kv)
 
 
-def scenario(name: str, sample_time: float = 0.1) -> pd.DataFrame:
+#: each scenario's length [s]
+DURATIONS = {"fig13": 200.0, "fig14": 60.0}
+
+
+def scenario(name: str, sample_time: float = 0.1, *, max_samples: int | None = None
+             ) -> pd.DataFrame:
     """The paper's synthetic inputs as a signal table (``time, ne, tr, fp``).
 
     ``fig13``: throttle steps between 2 and 10 % every 10 s while the speed moves between
     1000 and 2000 1/min over 200 s (Fig. 13). ``fig14``: pulse width steps between 3.5 and
     5 ms over 60 s at 1500 1/min and constant throttle (Fig. 14 shows m_f of about
     0.010-0.014 g). The other input is held at the steady value of a central operating point.
+
+    Raises
+    ------
+    ModelError
+        An unknown scenario, or more than ``max_samples`` samples at ``sample_time``.
     """
+    if name not in SCENARIOS:
+        raise ModelError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
+    n = DURATIONS[name] / sample_time
+    if max_samples is not None and n > max_samples:
+        raise ModelError(
+            f"{name} at the sample time {sample_time:g} s would have {n:,.0f} samples, more "
+            f"than the limit of {max_samples:,}; raise --max-samples or use a model with a "
+            "longer sample time"
+        )
     dt = sample_time
     if name == "fig13":
         tr = _hold([2, 4, 3, 6, 5, 8, 7, 10, 9, 6, 4, 2, 5, 8, 3, 10, 7, 4, 6, 2], 10.0, dt)

@@ -1,4 +1,9 @@
-"""Shared pieces of the subcommands: error handling, warnings and progress on stderr.
+"""Shared pieces of the subcommands: the option conventions, output checks, errors, stderr.
+
+The conventions (docs/contract.md, "Command conventions", checked by
+tests/test_conventions.py): a network file is ``--model NET``; data goes to ``-o FILE``,
+default ``-`` (stdout); figures go to ``--plot DIR``; ``--json`` prints to stdout; every
+default is shown by click; each command's help ends with one ``Examples:`` block.
 
 Only click is imported here, so every command's ``--help`` stays fast.
 """
@@ -6,24 +11,46 @@ Only click is imported here, so every command's ``--help`` stays fast.
 from __future__ import annotations
 
 import functools
+import math
+import os
 import sys
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar
 
 import click
 
-__all__ = ["handle_errors", "output_option", "info", "refuse_terminal_stdout", "parse_range"]
+__all__ = [
+    "handle_errors",
+    "output_option",
+    "model_option",
+    "plot_option",
+    "json_option",
+    "examples",
+    "check_outputs",
+    "plot_target",
+    "echo_json",
+    "info",
+    "parse_range",
+    "Number",
+    "MAX_SAMPLES",
+    "max_samples_option",
+    "refuse_terminal_stdout",
+]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+#: the largest table a command makes from a few numbers (scenario, design-prbs, synth)
+#: unless --max-samples raises it: 10 M rows of a few float columns, a few hundred MB
+MAX_SAMPLES = 10_000_000
+
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    click.echo(f"warning: {message}", err=True)
+    click.echo(f"warning: {' '.join(str(message).split())}", err=True)
 
 
 def handle_errors(func: F) -> F:
-    """Turn afrid's errors into a click error (exit status 1, no traceback).
+    """Turn afrid's errors into a click error (exit status 1, one line, no traceback).
 
     Warnings raised by the library are shown on stderr as ``warning: ...``.
     """
@@ -38,7 +65,7 @@ def handle_errors(func: F) -> F:
             try:
                 return func(*args, **kwargs)
             except AfridError as exc:
-                raise click.ClickException(str(exc)) from None
+                raise click.ClickException(" ".join(str(exc).split())) from None
             except MemoryError:
                 raise click.ClickException(
                     "out of memory; process the data in smaller files"
@@ -47,12 +74,74 @@ def handle_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-def output_option(default: str | None = "-", help_text: str | None = None) -> Callable[[F], F]:
-    """The ``-o / --output`` option (``-`` for stdout)."""
-    return click.option(
-        "-o", "--output", default=default, show_default=default is not None,
-        metavar="FILE", help=help_text or "Output Parquet file ('-' for stdout).",
-    )
+class Number(click.ParamType):
+    """A float option that refuses NaN (and infinity unless ``allow_inf``), with bounds."""
+
+    name = "number"
+
+    def __init__(self, minimum: float | None = None, *, min_open: bool = False,
+                 maximum: float | None = None, max_open: bool = False,
+                 allow_inf: bool = False) -> None:
+        self.minimum, self.min_open = minimum, min_open
+        self.maximum, self.max_open = maximum, max_open
+        self.allow_inf = allow_inf
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None):
+        if isinstance(value, float):
+            x = value
+        else:
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                self.fail(f"must be a number, got {value!r}", param, ctx)
+        if math.isnan(x) or (math.isinf(x) and not self.allow_inf):
+            self.fail(f"must be a finite number, got {value!r}", param, ctx)
+        lo, hi = self.minimum, self.maximum
+        if lo is not None and (x < lo or (self.min_open and x == lo)):
+            self.fail(f"must be {'>' if self.min_open else '>='} {lo:g}, got {value!r}",
+                      param, ctx)
+        if hi is not None and (x > hi or (self.max_open and x == hi)):
+            self.fail(f"must be {'<' if self.max_open else '<='} {hi:g}, got {value!r}",
+                      param, ctx)
+        return x
+
+
+def output_option(help_text: str = "Output Parquet file ('-': stdout, refused on a terminal)."
+                  ) -> Callable[[F], F]:
+    """``-o / --output FILE``, default ``-`` (stdout)."""
+    return click.option("-o", "--output", default="-", show_default=True, metavar="FILE",
+                        help=help_text)
+
+
+def model_option(help_text: str, *, required: bool = False,
+                 show_default: str | bool = False) -> Callable[[F], F]:
+    """``--model NET``: the network file a command reads."""
+    return click.option("--model", "model_path", required=required, default=None,
+                        metavar="NET", show_default=show_default, help=help_text)
+
+
+def plot_option(names: str) -> Callable[[F], F]:
+    """``--plot DIR``: the folder the command's figures go to (created if missing)."""
+    return click.option("--plot", "plot_dir", default=None, metavar="DIR",
+                        help=f"Write the figures into DIR (created if missing): {names}.")
+
+
+def json_option(what: str) -> Callable[[F], F]:
+    """``--json``: a JSON document on stdout."""
+    return click.option("--json", "as_json", is_flag=True,
+                        help=f"Print {what} as JSON on stdout (infinite or undefined numbers "
+                             "as null).")
+
+
+def max_samples_option() -> Callable[[F], F]:
+    return click.option("--max-samples", type=click.IntRange(min=1), default=MAX_SAMPLES,
+                        show_default=True, metavar="N",
+                        help="Refuse to make a table longer than N rows.")
+
+
+def examples(*lines: str) -> str:
+    """The ``Examples:`` block that ends every command's help (an epilog)."""
+    return "\b\nExamples:\n" + "\n".join(f"  {line}" for line in lines)
 
 
 def info(message: str) -> None:
@@ -61,9 +150,105 @@ def info(message: str) -> None:
 
 
 def refuse_terminal_stdout(output: str) -> None:
-    """Refuse to write binary Parquet to a terminal."""
-    if output == "-" and sys.stdout.isatty():
-        raise click.UsageError("refusing to write Parquet to a terminal; give -o FILE or pipe it")
+    """Refuse to write binary Parquet to a terminal (:func:`check_outputs` does more)."""
+    check_outputs({"-o": output})
+
+
+def _same(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: Mapping[str, str | None], *, inputs: Iterable[str | None] = (),
+                  text: Iterable[str] = (), plot_dir: str | None = None) -> None:
+    """Check every output of a command before its work starts.
+
+    ``outputs`` maps the option (``-o``, ``--candidates``, ``--json`` ...) to its path (``-``
+    for stdout, ``None`` when not given); ``text`` names the options whose stdout output is
+    text (a terminal is fine), the others are Parquet and refused on a terminal.
+
+    Raises
+    ------
+    click.UsageError
+        Two outputs on stdout, an output given twice or that is also an input, Parquet on a
+        terminal (exit status 2).
+    OutputError
+        An output or the plot folder cannot be written (exit status 1).
+    """
+    from ..files import check_output
+
+    given = {opt: p for opt, p in outputs.items() if p is not None}
+    on_stdout = [opt for opt, p in given.items() if p == "-"]
+    if len(on_stdout) > 1:
+        raise click.UsageError(f"{' and '.join(on_stdout)} both write to stdout; send one "
+                               "of them to a file")
+    for opt in on_stdout:
+        if opt not in text and opt != "--json" and sys.stdout.isatty():
+            raise click.UsageError(
+                f"refusing to write Parquet to a terminal; give {opt} FILE or pipe it")
+    files = [(opt, p) for opt, p in given.items() if p != "-"]
+    for i, (opt, p) in enumerate(files):
+        for opt2, p2 in files[:i]:
+            if _same(p, p2):
+                raise click.UsageError(f"{opt} and {opt2} are the same file {p}; give two")
+        for q in inputs:
+            if q is not None and q != "-" and _same(p, q):
+                raise click.UsageError(
+                    f"{opt} {p} is also an input; write the output to another file")
+    for _, p in files:
+        check_output(p)
+    if plot_dir is not None:
+        plot_target(plot_dir, "", check_only=True)
+
+
+def plot_target(folder: str, name: str, *, check_only: bool = False) -> str:
+    """``folder/name`` for a figure; the folder is created (with its parents) if missing.
+
+    Raises
+    ------
+    OutputError
+        ``folder`` is a file, or the first existing folder above it is not writable.
+    """
+    from ..errors import OutputError
+
+    existing = os.path.abspath(folder)
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise OutputError(f"--plot {folder}: {existing} is a file, not a folder; give a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"--plot {folder}: {existing} is not writable")
+    if check_only:
+        return folder
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--plot {folder}: cannot be created ({exc.strerror})") from None
+    return os.path.join(folder, name)
+
+
+def _json_ready(obj: Any) -> Any:
+    """Non-finite floats -> None (JSON has no infinity), numpy scalars -> Python numbers."""
+    if hasattr(obj, "item") and not isinstance(obj, list | dict | str):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_ready(v) for v in obj]
+    return obj
+
+
+def echo_json(doc: Any) -> None:
+    """``doc`` as JSON on stdout; infinite and undefined numbers become ``null``."""
+    import json
+
+    from ..files import write_text
+
+    write_text(json.dumps(_json_ready(doc), indent=2, allow_nan=False) + "\n", "-")
 
 
 def parse_range(text: str, option: str) -> tuple[int, int]:

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import Number, check_outputs, examples, handle_errors, info, output_option
+
+_EXAMPLES = examples(
+    "afrid assemble out/models/*.parquet --fuel-ops OP1,OP4,OP9 -o net.parquet",
+    "afrid assemble out/models/*-air.parquet --offsets local -o air-paper-offsets.parquet",
+)
+
+
+_WIDTH = Number(0.0, min_open=True, allow_inf=True)
 
 
 def _parse_sigma(specs: tuple[str, ...]) -> dict[tuple[str, str], dict[str, float]]:
@@ -23,20 +31,22 @@ def _parse_sigma(specs: tuple[str, ...]) -> dict[tuple[str, str], dict[str, floa
     return out
 
 
-@click.command("assemble")
+@click.command("assemble", epilog=_EXAMPLES)
 @click.argument("local_paths", metavar="LOCAL...", nargs=-1, required=True)
-@click.option("--sigma-ne", type=float, default=260.0, show_default=True,
+@click.option("--sigma-ne", type=_WIDTH, default=260.0, show_default=True,
               help="Speed width of every validity function [1/min].")
-@click.option("--sigma-tr", type=float, default=0.4, show_default=True,
+@click.option("--sigma-tr", type=_WIDTH, default=0.4, show_default=True,
               help="Throttle width of the air path (and of the fuel path when several fuel "
                    "models share a speed) [%].")
-@click.option("--fuel-sigma-tr", type=float, default=None,
-              help="Throttle width of the fuel path [default: inf (Table IV) when the fuel "
-                   "models sit at distinct speeds, else --sigma-tr].")
+@click.option("--fuel-sigma-tr", type=_WIDTH,
+              default=None,
+              show_default="inf (Table IV) when the fuel models sit at distinct speeds, else "
+                           "--sigma-tr",
+              help="Throttle width of the fuel path.")
 @click.option("--delta", type=click.IntRange(min=0), default=5, show_default=True,
               help="Throttle delay of the operating point [samples].")
-@click.option("--fuel-ops", default=None, metavar="OPS",
-              help="Keep only these fuel-path models, e.g. OP1,OP4,OP9 [default: all given].")
+@click.option("--fuel-ops", default=None, metavar="OPS", show_default="all given",
+              help="Keep only these fuel-path models, e.g. OP1,OP4,OP9.")
 @click.option("--extrapolate", type=click.Choice(["edges", "none"]), default="edges",
               show_default=True,
               help="edges: infinite outward throttle width at the lowest / highest throttle "
@@ -52,31 +62,19 @@ def _parse_sigma(specs: tuple[str, ...]) -> dict[tuple[str, str], dict[str, floa
 def command(local_paths, sigma_ne, sigma_tr, fuel_sigma_tr, delta, fuel_ops, extrapolate,
             offsets, sigmas, output) -> None:
     """Build the network from the local models of one or both paths.
-
-    \b
-    Example:
-      afrid assemble models/*.parquet --fuel-ops OP1,OP4,OP9 -o net.parquet
-      afrid assemble models/*-air.parquet --offsets local -o air-paper-offsets.parquet
     """
-    refuse_terminal_stdout(output)
-    from ..assemble import assemble_network
-    from ..errors import ModelError
-    from ..modelfiles import read_local_models, write_network
-
     overrides = _parse_sigma(sigmas)
-    models, origin = [], {}
-    for path in local_paths:
-        for m in read_local_models(path):
-            key = (m.path, m.op)
-            if key in origin:
-                raise ModelError(
-                    f"{path}: a {m.path}-path model of {m.op} is already in {origin[key]}; "
-                    "give each point once"
-                )
-            origin[key] = path
-            models.append(m)
     ops = None if fuel_ops is None else [s.strip().upper() for s in fuel_ops.split(",")
                                          if s.strip()]
+    if ops == []:
+        raise click.BadParameter(f"give operating points, e.g. OP1,OP4,OP9, got {fuel_ops!r}",
+                                 param_hint="--fuel-ops")
+    check_outputs({"-o": output}, inputs=local_paths)
+    from ..assemble import assemble_network
+    from ..files import display_name
+    from ..modelfiles import read_local_models, write_network
+
+    models = [m for path in local_paths for m in read_local_models(path)]
     net = assemble_network(
         models, sigma_ne=sigma_ne, sigma_tr=sigma_tr, fuel_sigma_tr=fuel_sigma_tr,
         delta=delta, fuel_ops=ops, extrapolate=extrapolate, offsets=offsets,
@@ -86,4 +84,4 @@ def command(local_paths, sigma_ne, sigma_tr, fuel_sigma_tr, delta, fuel_ops, ext
                   sources=list(local_paths))
     for p in net.paths():
         info(f"{p.path}: {len(p.models)} models ({', '.join(p.ops)}), offsets {offsets}")
-    info(f"network -> {output}")
+    info(f"network -> {display_name(output, output=True)}")

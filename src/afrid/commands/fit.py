@@ -4,7 +4,22 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, parse_range, refuse_terminal_stdout
+from ._common import (
+    Number,
+    check_outputs,
+    examples,
+    handle_errors,
+    info,
+    output_option,
+    parse_range,
+)
+
+_EXAMPLES = examples(
+    "afrid fit sample_data/estimation/OP1-air.parquet --op OP1 --path air -o OP1-air.parquet",
+    "afrid fit sample_data/estimation/OP4-fuel.parquet \\",
+    "    --val sample_data/validation/OP4-fuel.parquet --op OP4 --path fuel --ny 3 \\",
+    "    --candidates OP4-fuel.candidates.parquet -o OP4-fuel.parquet",
+)
 
 
 def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
@@ -14,7 +29,7 @@ def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
     return lo, hi
 
 
-@click.command("fit")
+@click.command("fit", epilog=_EXAMPLES)
 @click.argument("data", nargs=-1, required=True, metavar="DATA...")
 @click.option("--op", required=True, metavar="OP", help="Operating point label, e.g. OP1.")
 @click.option("--path", "path", required=True, type=click.Choice(["air", "fuel"]),
@@ -25,18 +40,18 @@ def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
               help="Input order range (number of b coefficients after the delay).")
 @click.option("--delay", default="0:8", show_default=True, metavar="LO:HI",
               help="Transport delay range d in samples.")
-@click.option("--val-fraction", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
-              default=None, metavar="F",
-              help="Validate on the last F of each record, estimate on the rest [default: 0.3].")
+@click.option("--val-fraction", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
+              default=None, metavar="F", show_default="0.3",
+              help="Validate on the last F of each record, estimate on the rest.")
 @click.option("--val", "val_path", default=None, metavar="FILE",
               help="Separate validation experiment (same --op / --path); all of DATA is then "
                    "estimation data.")
-@click.option("--rel-tol", type=click.FloatRange(0.0), default=None, metavar="T",
+@click.option("--rel-tol", type=Number(0.0), default=None, metavar="T", show_default="0.02",
               help="Parsimony margin: the fewest-parameter stable candidate whose simulation "
-                   "SSR is within (1 + T) of the best is chosen [default: 0.02].")
+                   "SSR is within (1 + T) of the best is chosen.")
 @click.option("--candidates", "candidates_path", default=None, metavar="FILE",
               help="Write every candidate's figures (kind 'candidates') to FILE.")
-@output_option(help_text="Local-model Parquet file ('-' for stdout).")
+@output_option(help_text="Local-model Parquet file ('-': stdout, refused on a terminal).")
 @handle_errors
 def command(
     data: tuple[str, ...], op: str, path: str, ny: str, nu: str, delay: str,
@@ -49,36 +64,26 @@ def command(
     variables and simulated free-run on the validation data; the structure is chosen by the
     free-run SSR (paper Eq. 21-22) with a parsimony margin (--rel-tol), never an unstable
     one. The offset c follows from the steady state (Eq. 10). See docs/identification.md.
-
-    \b
-    Example:
-      afrid fit OP1-air.parquet --op OP1 --path air -o OP1-air.model.parquet
-      afrid fit run1.parquet --val run2.parquet --op OP4 --path fuel --ny 3 \\
-          --candidates OP4-fuel.candidates.parquet -o OP4-fuel.model.parquet
     """
     if val_path is not None and val_fraction is not None:
         raise click.UsageError("give either --val FILE or --val-fraction F, not both")
     ranges = {
         "ny": _span(ny, "--ny", 1), "nu": _span(nu, "--nu", 1), "d": _span(delay, "--delay", 0),
     }
-    refuse_terminal_stdout(output)
-    if candidates_path == "-" and output == "-":
-        raise click.UsageError("--candidates and -o cannot both be '-' (stdout)")
-    refuse_terminal_stdout(candidates_path or "")
+    check_outputs({"-o": output, "--candidates": candidates_path}, inputs=(*data, val_path))
 
     from ..arx import DEFAULT_REL_TOL
-    from ..files import read_table, write_table
+    from ..files import display_name, read_table, write_table
     from ..fit import experiment_from_table, fit_local_model
     from ..modelfiles import write_local_models
 
-    experiments = [
-        experiment_from_table(read_table(p, kind="signals"), op=op, path=path) for p in data
-    ]
+    experiments = [experiment_from_table(read_table(p, kind="signals", min_rows=1), op=op,
+                                         path=path) for p in data]
     val = None
     if val_path is not None:
-        val = [experiment_from_table(read_table(val_path, kind="signals"), op=op, path=path)]
+        val = [experiment_from_table(read_table(val_path, kind="signals", min_rows=1), op=op,
+                                     path=path)]
     fraction = 0.3 if val_fraction is None else val_fraction
-    _check_lengths(experiments, val, fraction, ranges)
 
     tol = DEFAULT_REL_TOL if rel_tol is None else rel_tol
     result = fit_local_model(experiments, val=val, val_fraction=fraction, rel_tol=tol, **ranges)
@@ -107,35 +112,7 @@ def command(
     )
     info(f"  a = [{', '.join(f'{x:.5g}' for x in m.a)}]")
     info(f"  b = [{', '.join(f'{x:.5g}' for x in m.b)}]   c = {m.c:.6g}")
-    info(f"-> {output}" + (f" (candidates: {candidates_path})" if candidates_path else ""))
+    info(f"-> {display_name(output, output=True)}"
+         + (f" (candidates: {display_name(candidates_path, output=True)})"
+            if candidates_path else ""))
 
-
-def _check_lengths(experiments, val, fraction: float, ranges) -> None:
-    """Refuse ranges whose longest lag does not fit the data, naming the options."""
-    lag = max(ranges["ny"][1], ranges["d"][1] + ranges["nu"][1])
-    p_max = ranges["ny"][1] + ranges["nu"][1]
-    if val is None:
-        est_n = [e.u.size - int(round(fraction * e.u.size)) for e in experiments]
-        val_n = [int(round(fraction * e.u.size)) for e in experiments]
-        val_name = f"the validation part (--val-fraction {fraction:g})"
-    else:
-        est_n = [e.u.size for e in experiments]
-        val_n = [e.u.size for e in val]
-        val_name = f"the validation file {val[0].source}"
-    rows = sum(max(n - lag, 0) for n in est_n)
-    hint = (
-        f"--ny {ranges['ny'][0]}:{ranges['ny'][1]}, --nu {ranges['nu'][0]}:{ranges['nu'][1]} "
-        f"and --delay {ranges['d'][0]}:{ranges['d'][1]} reach back {lag} samples"
-    )
-    if rows <= p_max:
-        raise click.ClickException(
-            f"{hint}, which leaves {rows} regression row(s) in the estimation data of "
-            f"{', '.join(e.source for e in experiments)} ({max(est_n)} samples); at least "
-            f"{p_max + 1} are needed: shorten --delay / the orders or give longer records"
-        )
-    if max(val_n) <= lag:
-        raise click.ClickException(
-            f"{hint}, longer than {val_name} ({max(val_n)} samples), which must hold "
-            f"{lag} samples of initial conditions and more: shorten --delay / the orders or "
-            "give more validation data"
-        )

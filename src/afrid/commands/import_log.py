@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import check_outputs, examples, handle_errors, info, output_option
 
 __all__ = ["command"]
 
-_EXAMPLE = """
-\b
-Example:
-  afrid import drive.mlg --keep MAP,Gego,CLT -o drive.parquet
-  afrid import run.msl --afr-stoich 14.7 --map fp=PW1 --rate 20 -o run.parquet
-  afrid import a.mlg b.mlg --keep all | duckdb -c "select * from read_parquet('/dev/stdin')"
-"""
+_EXAMPLE = examples(
+    "afrid import tests/data/mlg/short.mlg --keep MAP,Gego,CLT -o drive.parquet",
+    "afrid import tests/data/mlg/short.mlg --map fp=PW --rate 20 -o run.parquet",
+    "afrid import tests/data/mlg/short.mlg --keep all | python3 -c \\",
+    "    \"import sys, pyarrow.parquet as pq; print(pq.read_table(sys.stdin.buffer).num_rows)\"",
+)
 
 
 def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
@@ -25,7 +24,7 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
         overrides = parse_mapping(mapping)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--map") from None
-    refuse_terminal_stdout(output)
+    check_outputs({"-o": output}, inputs=logs)
     raw = []
     for path in logs:
         log = read_log(path)
@@ -55,7 +54,7 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
             )
         )
     rate_text = f"rate {meta['rate']:.6g} Hz" if meta["rate"] else "no rate (too few records)"
-    info(f"{rate_text}, {len(table.frame)} rows -> {display_name(output)}")
+    info(f"{rate_text}, {len(table.frame)} rows -> {display_name(output, output=True)}")
     write_table(table.frame, output, kind="signals", meta=meta)
 
 

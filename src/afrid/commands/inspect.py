@@ -4,41 +4,48 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info
+from ._common import (
+    check_outputs,
+    echo_json,
+    examples,
+    handle_errors,
+    info,
+    json_option,
+    model_option,
+    plot_option,
+    plot_target,
+)
+
+_EXAMPLES = examples(
+    "afrid inspect --model out/network.parquet --plot figs",
+    "afrid model paper | afrid inspect --model - --json > paper.json",
+)
 
 
-@click.command("inspect")
-@click.argument("network_path", metavar="NET")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
-@click.option("--plot", "plot_dir", metavar="DIR", default=None,
-              help="Write step responses and weighting functions per path into DIR.")
+@click.command("inspect", epilog=_EXAMPLES)
+@model_option("Network model file.", required=True)
+@json_option("the summary")
+@plot_option("air-steps.png, fuel-steps.png (step responses, Fig. 6b / 7b), air-weights.png, "
+             "fuel-weights.png (normalised weighting functions, Fig. 8 / 9)")
 @handle_errors
-def command(network_path: str, as_json: bool, plot_dir: str | None) -> None:
+def command(model_path: str, as_json: bool, plot_dir: str | None) -> None:
     """Per local model: path, op, ny, nu, d, static gain, poles, largest pole modulus,
-    dominant time constant [s] and stability.
-
-    \b
-    Example:
-      afrid model paper -o paper.parquet
-      afrid inspect paper.parquet --plot figs/
-      afrid inspect paper.parquet --json | jq '.models[] | .static_gain'
+    dominant time constant [s] and stability. The table goes to stderr.
     """
-    import json
-    import os
-
+    check_outputs({"--json": "-" if as_json else None}, plot_dir=plot_dir)
     from ..inspect import format_summary, local_model_summary, summary_records
     from ..modelfiles import read_network
 
-    net = read_network(network_path)
+    net = read_network(model_path)
     summary = local_model_summary(net)
     info(format_summary(summary))
     if as_json:
-        doc = {"file": network_path, "sample_time": net.sample_time, "delta": net.delta,
-               "lth": net.lth, "models": summary_records(summary)}
-        click.echo(json.dumps(doc, indent=2))
-    if plot_dir:
-        from ..plots import network_figures
+        echo_json({"file": model_path, "sample_time": net.sample_time, "delta": net.delta,
+                   "lth": net.lth, "models": summary_records(summary)})
+    if plot_dir is not None:
+        from ..plots import network_figures, save_figure
 
-        os.makedirs(plot_dir, exist_ok=True)
-        for f in network_figures(net, plot_dir):
-            info(f"wrote {f}")
+        for name, fig in network_figures(net).items():
+            target = plot_target(plot_dir, name)
+            save_figure(fig, target)
+            info(f"wrote {target}")

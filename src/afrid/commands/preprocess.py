@@ -4,37 +4,46 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import Number, check_outputs, examples, handle_errors, info, output_option
 
 __all__ = ["command"]
 
-_EXAMPLE = """
-\b
-Examples:
-  afrid preprocess raw/OP1-air.parquet --op OP1 --path air -o OP1-air.parquet
-  afrid preprocess campaign.parquet -o all.parquet        # stacked, with op and path columns
-  afrid preprocess log.parquet --op OP2 --path fuel --steady 0 8 --ma-e 0.172 -o OP2-fuel.parquet
-"""
+_EXAMPLE = examples(
+    "afrid design-prbs --speed 1000 --signal tr --center 3.91 --amplitude 0.2 --order 8 \\",
+    "    --lead 10 -o OP1-air.exc.parquet",
+    "afrid synth --op OP1 --excitation OP1-air.exc.parquet -o OP1-air.raw.parquet",
+    "afrid preprocess OP1-air.raw.parquet --op OP1 --path air -o OP1-air.parquet",
+    "afrid design-prbs --speed 1000 --signal fp --center 4.218 --amplitude 0.25 --order 8 \\",
+    "    --lead 10 -o OP2-fuel.exc.parquet",
+    "afrid synth --op OP2 --excitation OP2-fuel.exc.parquet -o OP2-fuel.raw.parquet",
+    "afrid preprocess OP2-fuel.raw.parquet --op OP2 --path fuel --steady 0 8 --ma-e 0.172 \\",
+    "    -o OP2-fuel.parquet",
+    "afrid preprocess OP1-air.raw.parquet OP2-fuel.raw.parquet -o both.parquet",
+)
 
 
 @click.command("preprocess", epilog=_EXAMPLE)
 @click.argument("raw", nargs=-1, required=True, metavar="RAW...")
-@click.option("--op", default=None,
+@click.option("--op", default=None, show_default="the log's 'op' column",
               help="Operating point label; needed for a log without an 'op' column, "
                    "selects one otherwise.")
 @click.option("--path", type=click.Choice(["air", "fuel"]), default=None,
+              show_default="the log's 'path' column",
               help="Path of the experiment; needed for a log without a 'path' column.")
-@click.option("--sample-time", type=float, default=None, metavar="T",
-              help="Model sample time [s]. Default: the log's metadata, else 0.1.")
-@click.option("--cylinders", type=int, default=None, help="Default: metadata, else 6.")
-@click.option("--banks", type=int, default=None, help="Default: metadata, else 2.")
-@click.option("--revs-per-cycle", type=int, default=None, help="Default: metadata, else 2.")
-@click.option("--steady", type=float, nargs=2, default=None, metavar="START END",
-              help="Steady window [s]. Default: the leading segment before the excited "
-                   "command first changes.")
-@click.option("--ma-e", type=float, default=None, metavar="X",
-              help="Steady air mass [g/cyl]. Default: from maf over whole engine cycles.")
-@click.option("--max-gap", type=float, default=0.02, show_default=True, metavar="S",
+@click.option("--sample-time", type=Number(0.0, min_open=True), default=None, metavar="T",
+              show_default="the log's metadata, else 0.1", help="Model sample time [s].")
+@click.option("--cylinders", type=click.IntRange(min=1), default=None,
+              show_default="the log's metadata, else 6")
+@click.option("--banks", type=click.IntRange(min=1), default=None,
+              show_default="the log's metadata, else 2")
+@click.option("--revs-per-cycle", type=click.IntRange(min=1), default=None,
+              show_default="the log's metadata, else 2")
+@click.option("--steady", type=Number(0.0), nargs=2, default=None, metavar="START END",
+              show_default="the leading segment before the excited command first changes",
+              help="Steady window [s].")
+@click.option("--ma-e", type=Number(0.0, min_open=True), default=None, metavar="X",
+              show_default="from maf over whole engine cycles", help="Steady air mass [g/cyl].")
+@click.option("--max-gap", type=Number(0.0), default=0.02, show_default=True, metavar="S",
               help="Longest NaN gap in a measured channel (ne, lambda, maf) that is filled by "
                    "linear interpolation, with a warning; longer gaps are an error.")
 @output_option()
@@ -48,13 +57,13 @@ def command(raw, op, path, sample_time, cylinders, banks, revs_per_cycle, steady
     steady state (ne_e, tr_e, fp_e, lambda_e, ma_e, mf_e) goes to the metadata, ma (air) or
     mf (fuel) to a column: ma = ma_e lambda / lambda_e, mf = mf_e lambda_e / lambda.
     """
-    refuse_terminal_stdout(output)
+    check_outputs({"-o": output}, inputs=raw)
     from ..files import display_name, read_table, write_table
     from ..preprocess import merge, preprocess
 
     results = []
     for name in raw:
-        table = read_table(name, kind="signals")
+        table = read_table(name, kind="signals", min_rows=1)
         m = table.meta
         kwargs = {
             "cylinders": cylinders if cylinders is not None else m.get("cylinders", 6),
@@ -76,8 +85,6 @@ def command(raw, op, path, sample_time, cylinders, banks, revs_per_cycle, steady
             for e in result.experiments.values():
                 e["bench"] = {k: m[k] for k in ("engine", "seed", "truth") if k in m}
         results.append(result)
-    if len({r.meta["sample_time"] for r in results}) > 1:
-        raise click.ClickException("the logs have different sample times; give --sample-time")
     result = merge(results, sources=raw) if len(results) > 1 else results[0]
     for key, e in result.experiments.items():
         info(
@@ -88,5 +95,5 @@ def command(raw, op, path, sample_time, cylinders, banks, revs_per_cycle, steady
             f"{e['lowest_firing_frequency']:.3g} Hz attenuated {e['attenuation_at_firing_db']:.0f}"
             " dB"
         )
-    info(f"{len(result.frame)} rows -> {display_name(output)}")
+    info(f"{len(result.frame)} rows -> {display_name(output, output=True)}")
     write_table(result.frame, output, kind="signals", meta=result.meta)

@@ -4,38 +4,41 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info
+from ._common import check_outputs, examples, handle_errors, info, model_option, output_option
+
+_EXAMPLES = examples(
+    "afrid report out/models/*.parquet --metrics out/metrics-global.parquet \\",
+    "    --metrics-local out/metrics-local.parquet --figure plots/global/validation-air.png \\",
+    "    -o report.md",
+    "afrid report out/models/OP1-air.parquet --metrics out/metrics-global.parquet \\",
+    "    --metrics-local out/metrics-local.parquet --no-engine | head -n 20",
+)
 
 
-@click.command("report")
+@click.command("report", epilog=_EXAMPLES)
 @click.argument("model_paths", metavar="LOCAL...", nargs=-1, required=True)
 @click.option("--metrics", "metrics_path", required=True, metavar="FILE",
               help="Validation metrics with global offsets (afrid validate -o).")
 @click.option("--metrics-local", "metrics_local_path", required=True, metavar="FILE",
               help="Validation metrics with local (Eq. 10) offsets.")
-@click.option("--engine", "engine_path", default=None, metavar="NET",
-              help="The true engine for gain checks [default: the bench's engine].")
+@model_option("The true engine, for the gain and step checks.",
+              show_default="the bench's engine")
 @click.option("--no-engine", is_flag=True, help="Real data: no true engine to compare with.")
 @click.option("--figure", "figures", multiple=True, metavar="PNG",
               help="A figure to include (path relative to the report; repeatable).")
 @click.option("--note", "notes", multiple=True, help="A paragraph for the top (repeatable).")
-@click.option("-o", "--output", required=True, metavar="FILE.md", help="The report file.")
+@output_option("The report, Markdown ('-': stdout).")
 @handle_errors
-def command(model_paths, metrics_path, metrics_local_path, engine_path, no_engine, figures,
+def command(model_paths, metrics_path, metrics_local_path, model_path, no_engine, figures,
             notes, output) -> None:
     """Write the campaign report: local models against the true and published ones, global
     validation with both offset modes, and the figures.
-
-    \b
-    Example:
-      afrid report out/models/*.parquet --metrics out/metrics-global.parquet \\
-          --metrics-local out/metrics-local.parquet --figure plots/validation-air.png \\
-          -o out/report.md
     """
-    import os
-    import tempfile
-
-    from ..files import read_table
+    if no_engine and model_path is not None:
+        raise click.UsageError("--no-engine and --model exclude each other")
+    check_outputs({"-o": output}, text=("-o",),
+                  inputs=(*model_paths, metrics_path, metrics_local_path, model_path))
+    from ..files import display_name, read_table, write_text
     from ..modelfiles import read_local_models, read_network
     from ..paper import published_models
     from ..report import campaign_report
@@ -45,8 +48,8 @@ def command(model_paths, metrics_path, metrics_local_path, engine_path, no_engin
     models.sort(key=lambda m: (m.path, int(m.op[2:]) if m.op[2:].isdigit() else 0, m.op))
     if no_engine:
         engine = None
-    elif engine_path:
-        engine = read_network(engine_path)
+    elif model_path:
+        engine = read_network(model_path)
     else:
         from ..paper import bench_engine
 
@@ -59,9 +62,5 @@ def command(model_paths, metrics_path, metrics_local_path, engine_path, no_engin
         metrics_local=read_table(metrics_local_path, kind="metrics").frame,
         figures=figures, notes=notes,
     )
-    folder = os.path.dirname(os.path.abspath(output))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".report.", suffix=".md")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text + "\n")
-    os.replace(tmp, output)
-    info(f"report -> {output}")
+    write_text(text + "\n", output)
+    info(f"report -> {display_name(output, output=True)}")

@@ -4,60 +4,75 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import (
+    check_outputs,
+    examples,
+    handle_errors,
+    info,
+    max_samples_option,
+    model_option,
+    output_option,
+    plot_option,
+    plot_target,
+)
+
+_EXAMPLES = examples(
+    "afrid scenario fig13 --plot plots -o fig13.parquet",
+    "afrid scenario fig14 --no-simulate -o inputs.parquet",
+    "afrid scenario fig13 --model out/network.parquet --compare paper --plot plots \\",
+    "    -o fig13-identified.parquet",
+)
 
 
-@click.command("scenario")
+@click.command("scenario", epilog=_EXAMPLES)
 @click.argument("name", type=click.Choice(["fig13", "fig14"]))
-@click.option("--model", "model_path", default=None, metavar="NET",
-              help="Network to simulate (default: the published model).")
+@model_option("Network to simulate.", show_default="the published model")
 @click.option("--no-simulate", is_flag=True, help="Write the inputs only.")
 @click.option("--compare", "compare_path", default=None, metavar="NET|paper",
               help="Overlay the response of another network in the plot ('paper': the "
                    "published model).")
-@click.option("--plot", "plot_path", default=None, metavar="FILE.png",
-              help="Plot inputs and outputs (as Fig. 13 / 14).")
+@max_samples_option()
+@plot_option("NAME.png, inputs and outputs (as Fig. 13 / 14)")
 @output_option()
 @handle_errors
 def command(name: str, model_path: str | None, no_simulate: bool, compare_path: str | None,
-            plot_path: str | None, output: str) -> None:
+            max_samples: int, plot_dir: str | None, output: str) -> None:
     """Write a scenario's inputs (time, ne, tr, fp) and the model's response.
 
     fig13: throttle steps 2-10 % while the speed moves between 1000 and 2000 1/min over
-    200 s. fig14: pulse width steps 3.5-5 ms at 1500 1/min over 60 s.
-
-    \b
-    Example:
-      afrid scenario fig13 --plot fig13.png -o fig13.parquet
-      afrid scenario fig14 --no-simulate -o inputs.parquet
-      afrid scenario fig13 --model net.parquet --compare paper --plot fig13.png -o f13.parquet
+    200 s. fig14: pulse width steps 3.5-5 ms at 1500 1/min over 60 s. The scenario is
+    sampled at the model's sample time.
     """
-    refuse_terminal_stdout(output)
-    from ..files import Table, write_table
+    if compare_path is not None and (no_simulate or plot_dir is None):
+        raise click.UsageError("--compare overlays a second response in the plot; give --plot "
+                               "DIR (and no --no-simulate)")
+    check_outputs({"-o": output}, inputs=(model_path, compare_path), plot_dir=plot_dir)
+    from ..files import Table, display_name, write_table
     from ..scenario import SCENARIOS, scenario
     from ..simulate import simulate_table
 
     net = _network(model_path)
-    frame = scenario(name, net.sample_time)
+    frame = scenario(name, net.sample_time, max_samples=max_samples)
     if not no_simulate:
         frame = simulate_table(net, Table(frame=frame, source=name))
     write_table(frame, output, kind="signals",
                 meta={"scenario": name, "description": SCENARIOS[name],
                       "sample_time": net.sample_time, "model": model_path or "paper"})
-    if plot_path:
-        from ..plots import plot_scenario
+    info(f"scenario {name}: {len(frame)} samples -> {display_name(output, output=True)}")
+    if plot_dir is not None:
+        from ..plots import plot_scenario, save_figure
 
         reference = None
-        if compare_path is not None and not no_simulate:
+        if compare_path is not None:
             ref_net = _network(None if compare_path == "paper" else compare_path)
             reference = simulate_table(ref_net, Table(frame=scenario(name, net.sample_time),
                                                       source=name))
-        plot_scenario(frame, plot_path, title=f"{name}: {SCENARIOS[name]}",
-                      reference=reference,
-                      labels=(_label(model_path), _label(compare_path)) if reference is not
-                      None else ("", ""))
-        info(f"wrote {plot_path}")
-    info(f"scenario {name}: {len(frame)} samples -> {output}")
+        fig = plot_scenario(frame, title=f"{name}: {SCENARIOS[name]}", reference=reference,
+                            labels=(_label(model_path), _label(compare_path))
+                            if reference is not None else ("", ""))
+        target = plot_target(plot_dir, f"{name}.png")
+        save_figure(fig, target)
+        info(f"wrote {target}")
 
 
 def _label(path: str | None) -> str:

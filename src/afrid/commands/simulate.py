@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import check_outputs, examples, handle_errors, info, model_option, output_option
+
+_EXAMPLES = examples(
+    "afrid scenario fig13 --no-simulate -o fig13.parquet",
+    "afrid simulate --model out/network.parquet fig13.parquet -o fig13-sim.parquet",
+    "afrid model paper | afrid simulate --model - sample_data/validation/OP1-air.parquet \\",
+    "    -o OP1-air-paper.parquet",
+)
 
 
-@click.command("simulate")
-@click.option("--model", "model_path", required=True, metavar="NET",
-              help="Network model file (afrid assemble / afrid model paper).")
+@click.command("simulate", epilog=_EXAMPLES)
+@model_option("Network model file (afrid assemble / afrid model paper).", required=True)
 @click.argument("input_path", metavar="INPUT")
 @output_option()
 @handle_errors
@@ -18,21 +24,18 @@ def command(model_path: str, input_path: str, output: str) -> None:
 
     The time step of INPUT must be the model's sample time. Stacked experiments (op, path
     columns) are simulated one by one, each from its own steady state.
-
-    \b
-    Example:
-      afrid model paper -o paper.parquet
-      afrid scenario fig13 -o fig13.parquet
-      afrid simulate --model paper.parquet fig13.parquet -o fig13-sim.parquet
     """
-    refuse_terminal_stdout(output)
-    from ..files import read_table, write_table
+    if model_path == "-" and input_path == "-":
+        raise click.UsageError("--model and INPUT cannot both be '-' (stdin)")
+    check_outputs({"-o": output}, inputs=(model_path, input_path))
+    from ..files import display_name, read_table, write_table
     from ..modelfiles import read_network
     from ..simulate import simulate_table
 
     network = read_network(model_path)
-    table = read_table(input_path, kind=("signals",), arrow=True)
+    table = read_table(input_path, kind=("signals",), arrow=True, min_rows=1)
     data = simulate_table(network, table)
     write_table(data, output, kind="signals", meta={**dict(table.meta),
                                                      "simulated_with": model_path})
-    info(f"simulated {data.num_rows} samples with {model_path} -> {output}")
+    info(f"simulated {data.num_rows} samples with {display_name(model_path)} -> "
+         f"{display_name(output, output=True)}")

@@ -4,51 +4,62 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import (
+    Number,
+    check_outputs,
+    examples,
+    handle_errors,
+    info,
+    model_option,
+    output_option,
+)
 
 __all__ = ["command"]
 
-_EXAMPLE = """
-\b
-Examples:
-  afrid synth --op OP1 --excitation OP1-air.exc.parquet --seed 1 -o raw/OP1-air.parquet
-  afrid model paper -o paper.parquet
-  afrid synth --model paper.parquet --op OP4 --path fuel --excitation exc.parquet \\
-      --noise-lambda 0.005 -o raw.parquet
-"""
+_EXAMPLE = examples(
+    "afrid design-prbs --speed 1000 --signal tr --center 3.91 --amplitude 0.2 --order 8 \\",
+    "    --lead 10 -o OP1-air.exc.parquet",
+    "afrid synth --op OP1 --excitation OP1-air.exc.parquet --seed 1 -o OP1-air.raw.parquet",
+    "afrid model paper -o paper.parquet",
+    "afrid design-prbs --speed 1500 --signal fp --center 3.7431 --amplitude 0.25 --order 8 \\",
+    "    -o OP4-fuel.exc.parquet",
+    "afrid synth --model paper.parquet --op OP4 --path fuel --excitation OP4-fuel.exc.parquet \\",
+    "    --noise-lambda 0.005 -o OP4-fuel.raw.parquet",
+)
 
 
 @click.command("synth", epilog=_EXAMPLE)
-@click.option("--model", "model_path", default=None, metavar="NET",
-              help="Network file run as the true engine. Default: the published model with all "
-                   "nine fuel-path models (docs/bench.md).")
+@model_option("Network file run as the true engine.",
+              show_default="the published model with all nine fuel-path models (docs/bench.md)")
 @click.option("--op", required=True, help="Operating point of the model (e.g. OP1).")
 @click.option("--path", type=click.Choice(["air", "fuel"]), default=None,
-              help="Path excited. Default: from the excitation's column (tr: air, fp: fuel).")
+              show_default="from the excitation's column (tr: air, fp: fuel)",
+              help="Path excited.")
 @click.option("--excitation", required=True, metavar="EXC",
               help="Excitation file (time and tr or fp), e.g. from afrid design-prbs.")
-@click.option("--rate", type=float, default=1000.0, show_default=True, metavar="HZ",
+@click.option("--rate", type=Number(0.0, min_open=True), default=1000.0, show_default=True,
+              metavar="HZ",
               help="Log rate, a whole multiple of the model rate.")
-@click.option("--hold", type=float, default=None,
-              help="Value of the input not excited. Default: the op's steady value.")
-@click.option("--noise-lambda", type=float, default=0.003, show_default=True,
+@click.option("--hold", type=Number(), default=None, show_default="the op's steady value",
+              help="Value of the input not excited.")
+@click.option("--noise-lambda", type=Number(0.0), default=0.003, show_default=True,
               help="EGO sensor noise, standard deviation at the log rate.")
-@click.option("--noise-maf", type=float, default=0.01, show_default=True,
+@click.option("--noise-maf", type=Number(0.0), default=0.01, show_default=True,
               help="Air-flow meter noise, relative standard deviation.")
-@click.option("--noise-ne", type=float, default=2.0, show_default=True,
+@click.option("--noise-ne", type=Number(0.0), default=2.0, show_default=True,
               help="Speed noise, standard deviation [1/min].")
-@click.option("--ripple-lambda", type=float, default=0.01, show_default=True,
+@click.option("--ripple-lambda", type=Number(0.0), default=0.01, show_default=True,
               help="Lambda ripple at the firing frequency, relative amplitude.")
-@click.option("--ripple-bank", type=float, default=0.005, show_default=True,
+@click.option("--ripple-bank", type=Number(0.0), default=0.005, show_default=True,
               help="Lambda ripple at one bank's firing frequency, relative amplitude.")
-@click.option("--pulsation-maf", type=float, default=0.03, show_default=True,
+@click.option("--pulsation-maf", type=Number(0.0), default=0.03, show_default=True,
               help="maf pulsation at the firing frequency, relative amplitude.")
-@click.option("--cylinders", type=int, default=None,
-              help="Default: from the excitation's metadata, else 6.")
-@click.option("--banks", type=int, default=None,
-              help="Default: from the excitation's metadata, else 2.")
-@click.option("--revs-per-cycle", type=int, default=None,
-              help="Default: from the excitation's metadata, else 2.")
+@click.option("--cylinders", type=click.IntRange(min=1), default=None,
+              show_default="the excitation's metadata, else 6")
+@click.option("--banks", type=click.IntRange(min=1), default=None,
+              show_default="the excitation's metadata, else 2")
+@click.option("--revs-per-cycle", type=click.IntRange(min=1), default=None,
+              show_default="the excitation's metadata, else 2")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @output_option()
 @handle_errors
@@ -61,11 +72,11 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
     held at its steady value; writes a raw log time, ne, tr, fp, lambda, maf at --rate with
     EGO noise, crank-synchronous ripple, maf pulsation and speed noise. Reproducible by seed.
     """
-    refuse_terminal_stdout(output)
+    check_outputs({"-o": output}, inputs=(model_path, excitation))
     from ..bench import BenchConfig, run_bench
     from ..files import display_name, read_table, write_table
 
-    exc = read_table(excitation, kind=("excitation", "signals"))
+    exc = read_table(excitation, kind=("excitation", "signals"), min_rows=1)
     em = dict(exc.meta)
     geometry = {
         "cylinders": cylinders if cylinders is not None else em.get("cylinders", 6),
@@ -98,5 +109,5 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
         f"mf {p.mf_e:.5g} g/cyl, lambda {p.lambda_e:.4f}; true lambda {lam.min():.4f} .. "
         f"{lam.max():.4f}"
     )
-    info(f"{len(run.frame)} rows at {config.rate:g} Hz -> {display_name(output)}")
+    info(f"{len(run.frame)} rows at {config.rate:g} Hz -> {display_name(output, output=True)}")
     write_table(run.frame, output, kind="signals", meta=run.meta)

@@ -4,34 +4,44 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info
+from ._common import (
+    check_outputs,
+    echo_json,
+    examples,
+    handle_errors,
+    info,
+    json_option,
+    model_option,
+    output_option,
+    plot_option,
+    plot_target,
+)
+
+_EXAMPLES = examples(
+    "afrid validate --model out/network.parquet sample_data/validation/*.parquet \\",
+    "    --plot plots -o metrics.parquet",
+    "afrid validate --model out/network-local.parquet sample_data/validation/OP1-air.parquet \\",
+    "    --series series.parquet --json -o metrics-local.parquet",
+)
 
 
-@click.command("validate")
-@click.option("--model", "model_path", required=True, metavar="NET", help="Network model file.")
+@click.command("validate", epilog=_EXAMPLES)
+@model_option("Network model file.", required=True)
 @click.argument("data_paths", metavar="DATA...", nargs=-1, required=True)
-@click.option("-o", "--output", default=None, metavar="METRICS",
-              help="Write the metrics table as Parquet ('-' for stdout).")
-@click.option("--plot-dir", default=None, metavar="DIR",
-              help="Plots of measured and simulated lambda per path (Fig. 11 / 12).")
-@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
+@output_option("The metrics table, Parquet ('-': stdout, refused on a terminal).")
+@plot_option("validation-air.png, validation-fuel.png, measured and simulated lambda per "
+             "experiment (Fig. 11 / 12)")
+@json_option("the metrics")
 @click.option("--series", default=None, metavar="FILE",
               help="Also write the measured and simulated series of every experiment.")
 @handle_errors
 def command(model_path, data_paths, output, plot_dir, as_json, series) -> None:
     """Simulate each experiment with its measured inputs (the other path at its steady
     mass) and compare with the measured lambda: n, rmse, fit_percent, max_abs_error, bias.
-
-    \b
-    Example:
-      afrid validate --model net.parquet sample_data/validation/*.parquet \\
-          -o metrics.parquet --plot-dir plots/
+    The table goes to stderr, the metrics to -o.
     """
-    if output == "-" and as_json:
-        raise click.UsageError("--json and -o - both write to stdout; choose one")
-    import json
-    import os
-
+    check_outputs({"-o": output, "--series": series, "--json": "-" if as_json else None},
+                  inputs=(model_path, *data_paths), plot_dir=plot_dir)
     import pandas as pd
 
     from ..files import read_table, write_table
@@ -41,25 +51,23 @@ def command(model_path, data_paths, output, plot_dir, as_json, series) -> None:
     net = read_network(model_path)
     results = []
     for path in data_paths:
-        results.extend(validate_table(net, read_table(path, kind="signals")))
+        results.extend(validate_table(net, read_table(path, kind="signals", min_rows=1)))
     frame = metrics_frame(results)
     info(format_metrics(frame))
-    if plot_dir:
-        from ..plots import plot_validation
-
-        os.makedirs(plot_dir, exist_ok=True)
-        for p in ("air", "fuel"):
-            part = [(r.key, r.frame, r.metrics) for r in results if r.path == p]
-            if part:
-                target = os.path.join(plot_dir, f"validation-{p}.png")
-                plot_validation(part, target, title=f"{p} path: measured and simulated lambda")
-                info(f"wrote {target}")
     meta = {"model": model_path, "data": list(data_paths)}
+    write_table(frame, output, kind="metrics", meta=meta)
     if series:
         frames = [r.frame.assign(op=r.op, path=r.path) for r in results]
         write_table(pd.concat(frames, ignore_index=True), series, kind="signals", meta=meta)
-    if output:
-        write_table(frame, output, kind="metrics", meta=meta)
     if as_json:
-        click.echo(json.dumps({"model": model_path, "experiments": frame.to_dict("records")},
-                              indent=2))
+        echo_json({"model": model_path, "experiments": frame.to_dict("records")})
+    if plot_dir is not None:
+        from ..plots import plot_validation, save_figure
+
+        for p in ("air", "fuel"):
+            part = [(r.key, r.frame, r.metrics) for r in results if r.path == p]
+            if part:
+                target = plot_target(plot_dir, f"validation-{p}.png")
+                save_figure(plot_validation(part, f"{p} path: measured and simulated lambda"),
+                            target)
+                info(f"wrote {target}")
