@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from ._common import check_outputs, examples, handle_errors, info, output_option
+from ._common import Number, check_outputs, examples, handle_errors, info, output_option
 
 __all__ = ["command"]
 
@@ -12,7 +12,8 @@ _EXAMPLE = examples(
     "afrid import tests/data/mlg/short.mlg --keep MAP,Gego,CLT -o drive.parquet",
     "afrid import tests/data/mlg/short.mlg --map fp=PW --rate 20 -o run.parquet",
     "afrid import tests/data/mlg/short.mlg --keep all | python3 -c \\",
-    "    \"import sys, pyarrow.parquet as pq; print(pq.read_table(sys.stdin.buffer).num_rows)\"",
+    "    \"import io, sys, pandas; \\",
+    "    print(len(pandas.read_parquet(io.BytesIO(sys.stdin.buffer.read()))))\"",
 )
 
 
@@ -67,15 +68,17 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
 @click.option("--keep", multiple=True, metavar="NAMES",
               help="Original channels to keep under their log names, comma-separated, or "
                    "'all'.")
-@click.option("--afr-stoich", type=float, default=None, metavar="AFR",
+@click.option("--afr-stoich", type=Number(0.0, min_open=True), default=None, metavar="AFR",
               help="Compute lambda = AFR / AFR_STOICH from the AFR channel (e.g. 14.7).")
-@click.option("--rate", type=float, default=None, metavar="HZ",
-              help="Sample rate of the table [Hz]. Default: 1 / the median record interval.")
-@click.option("--max-gap", type=float, default=None, metavar="S",
-              help="Longest record interval interpolated across [s]. Default: 5 samples.")
-@click.option("--min-rpm", type=float, default=300.0, show_default=True, metavar="RPM",
+@click.option("--rate", type=Number(0.0, min_open=True), default=None, metavar="HZ",
+              show_default="1 / the median record interval",
+              help="Sample rate of the table [Hz].")
+@click.option("--max-gap", type=Number(0.0, min_open=True), default=None, metavar="S",
+              show_default="5 samples",
+              help="Longest record interval interpolated across [s].")
+@click.option("--min-rpm", type=Number(0.0), default=300.0, show_default=True, metavar="RPM",
               help="Below this engine speed the engine counts as off.")
-@click.option("--min-segment", type=float, default=1.0, show_default=True, metavar="S",
+@click.option("--min-segment", type=Number(0.0), default=1.0, show_default=True, metavar="S",
               help="Running stretches shorter than this get no segment number.")
 @handle_errors
 def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):

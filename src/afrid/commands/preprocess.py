@@ -18,7 +18,8 @@ _EXAMPLE = examples(
     "afrid synth --op OP2 --excitation OP2-fuel.exc.parquet -o OP2-fuel.raw.parquet",
     "afrid preprocess OP2-fuel.raw.parquet --op OP2 --path fuel --steady 0 8 --ma-e 0.172 \\",
     "    -o OP2-fuel.parquet",
-    "afrid preprocess OP1-air.raw.parquet OP2-fuel.raw.parquet -o both.parquet",
+    "afrid preprocess OP1-air.raw.parquet --op OP1 --path air -o - | afrid fit - --op OP1 \\",
+    "    --path air -o OP1-air.model.parquet",
 )
 
 
