@@ -83,7 +83,7 @@ COLUMN_TYPES: dict[str, str] = {
     **dict.fromkeys(("a", "b", "a_std", "b_std"), "numbers"),
 }
 
-_TYPE_WORDS = {"number": "numeric (float or integer)", "integer": "integer",
+_TYPE_WORDS = {"number": "a number (float or integer)", "integer": "a whole number (integer)",
                "string": "text", "numbers": "a list of numbers"}
 
 
@@ -148,7 +148,7 @@ def _check_meta(meta: Mapping[str, Any], name: str) -> None:
     for key in ("sample_time", "lth"):  # null: not known (an import of an empty log)
         if meta.get(key) is not None and not (_is_real(meta[key]) and math.isfinite(meta[key])
                                               and meta[key] > 0):
-            raise bad(key, "a positive number")
+            raise bad(key, "a number > 0")
     if "delta" in meta and not (type(meta["delta"]) is int and meta["delta"] >= 0):
         raise bad("delta", "a whole number >= 0")
     if "experiments" in meta:

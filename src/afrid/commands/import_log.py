@@ -11,9 +11,7 @@ __all__ = ["command"]
 _EXAMPLE = examples(
     "afrid import tests/data/mlg/short.mlg --keep MAP,Gego,CLT -o drive.parquet",
     "afrid import tests/data/mlg/short.mlg --map fp=PW --rate 20 -o run.parquet",
-    "afrid import tests/data/mlg/short.mlg --keep all | python3 -c \\",
-    "    \"import io, sys, pandas; \\",
-    "    print(len(pandas.read_parquet(io.BytesIO(sys.stdin.buffer.read()))))\"",
+    "afrid import tests/data/mlg/short.mlg --keep all > drive-all.parquet",
 )
 
 
