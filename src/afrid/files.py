@@ -83,6 +83,9 @@ COLUMN_TYPES: dict[str, str] = {
     **dict.fromkeys(("a", "b", "a_std", "b_std"), "numbers"),
 }
 
+#: the steady state of an experiment in the metadata (``experiments["OP1/air"]``)
+_STEADY = ("ne_e", "tr_e", "fp_e", "lambda_e", "ma_e", "mf_e", "u_e", "y_e")
+
 _TYPE_WORDS = {"number": "a number (float or integer)", "integer": "a whole number (integer)",
                "string": "text", "numbers": "a list of numbers"}
 
@@ -157,8 +160,7 @@ def _check_meta(meta: Mapping[str, Any], name: str) -> None:
             raise bad("experiments", 'an object {"OP1/air": {...}, ...}')
         for key, e in exps.items():
             for field_name, value in e.items():
-                if field_name in COLUMN_TYPES and COLUMN_TYPES[field_name] == "number" \
-                        and not _is_real(value):
+                if field_name in _STEADY and not _is_real(value):
                     raise SchemaError(
                         f"{name}: the 'afrid' metadata experiments[{key!r}][{field_name!r}] "
                         f"must be a number, got {value!r}"
@@ -419,7 +421,8 @@ def _encoding_options(arrow: pa.Table) -> dict[str, Any]:
             packed.append(name)
             continue
         head = column.chunk(0).to_numpy(zero_copy_only=False)[:4096]
-        if head.size < 16 or np.count_nonzero(np.diff(head)) < head.size // 2:
+        # compared, not subtracted: inf - inf would warn (the candidates' unstable SSR)
+        if head.size < 16 or np.count_nonzero(head[1:] != head[:-1]) < head.size // 2:
             packed.append(name)
     compression = {name: ("snappy" if name in packed else "none")
                    for name in arrow.column_names}

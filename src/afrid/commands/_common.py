@@ -185,6 +185,11 @@ def check_outputs(outputs: Mapping[str, str | None], *, inputs: Iterable[str | N
         raise click.UsageError(f"{' and '.join(on_stdout)} both write to stdout; send one "
                                "of them to a file")
     for opt in on_stdout:
+        if sys.stdout is None:  # started with stdout closed (>&-)
+            from ..errors import OutputError
+
+            raise OutputError(f"<stdout>: is closed; give {opt if opt != '--json' else '-o'} "
+                              "FILE or leave stdout open")
         if opt not in text and opt != "--json" and sys.stdout.isatty():
             raise click.UsageError(
                 f"refusing to write Parquet to a terminal; give {opt} FILE or pipe it")
