@@ -84,6 +84,12 @@ WRITERS = {
                                 SAMPLE / "validation" / "OP1-air.parquet", "-o", o],
     "report": lambda o, tmp: ["report", tmp / "net.parquet", "--metrics", tmp / "m.parquet",
                               "--metrics-local", tmp / "m.parquet", "--no-engine", "-o", o],
+    "assemble": lambda o, tmp: ["assemble", tmp / "net.parquet", "-o", o],
+    "synth": lambda o, tmp: ["synth", "--op", "OP1", "--excitation", tmp / "exc.parquet",
+                             "-o", o],
+    "preprocess": lambda o, tmp: ["preprocess", tmp / "raw.parquet", "--op", "OP1", "--path",
+                                  "air", "-o", o],
+    "import": lambda o, tmp: ["import", ROOT / "tests" / "data" / "mlg" / "short.mlg", "-o", o],
 }
 
 
@@ -91,6 +97,13 @@ WRITERS = {
 def inputs(tmp_path, net, signals):
     res = run("validate", "--model", net, SAMPLE / "validation" / "OP1-air.parquet", "-o",
               tmp_path / "m.parquet")
+    assert res.exit_code == 0, res.output
+    res = run("design-prbs", "--speed", "1000", "--signal", "tr", "--center", "3.91",
+              "--amplitude", "0.2", "--order", "5", "--clock-multiple", "3", "--lead", "10",
+              "-o", tmp_path / "exc.parquet")
+    assert res.exit_code == 0, res.output
+    res = run("synth", "--op", "OP1", "--excitation", tmp_path / "exc.parquet", "-o",
+              tmp_path / "raw.parquet")
     assert res.exit_code == 0, res.output
     return tmp_path
 
@@ -127,7 +140,7 @@ def test_failed_run_keeps_existing_output_and_leaves_nothing(writer, inputs):
             args[i] = str(bad)
             break
     else:
-        return  # no input file (model paper, scenario, design-prbs)
+        return  # no input Parquet file (model paper, scenario, design-prbs, import)
     one_line_error(run(*args))
     assert out.read_bytes() == b"precious"
     assert listing(inputs) == sorted([*before, "bad.parquet"])
@@ -467,6 +480,61 @@ def test_inspect_json_is_json_with_null_for_infinity(tmp_path, net):
     assert "Infinity" not in res.stdout and "NaN" not in res.stdout
     doc = json.loads(res.stdout)
     assert any(m["sigma_tr_below"] is None for m in doc["models"])  # Table IV's inf widths
+
+
+def test_design_prbs_json_goes_to_stdout(tmp_path):
+    res = run("design-prbs", "--speed", "1000", "--signal", "tr", "--low", "3", "--high", "4",
+              "--order", "5", "--json", "-o", tmp_path / "x.parquet")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["order"] == 5
+    assert "{" not in res.stderr
+
+
+# --- value checks that belong in the model objects (model.py, simulate.py): each xfail is
+# --- a defect left to them; strict, so the fix shows up as a test to un-mark
+
+def _numerically_bad(case, tmp_path, net, signals):
+    table = pq.read_table(net)
+    n = table.num_rows
+    if case == "sigma_ne 1e-300":
+        bad = _rewrite(net, tmp_path / "bad.parquet", column="sigma_ne",
+                       values=pa.array([1e-300] * n))
+        return run("simulate", "--model", bad, signals, "-o", tmp_path / "o.parquet")
+    if case == "ne 1e200":
+        src = _rewrite(signals, tmp_path / "ne.parquet", column="ne",
+                       values=pa.array([1e200] * _n(signals)))
+        return run("simulate", "--model", net, src, "-o", tmp_path / "o.parquet")
+    if case == "one path":
+        air = table.filter(pa.compute.equal(table.column("path"), "air"))
+        pq.write_table(air, tmp_path / "air.parquet")
+        return run("simulate", "--model", tmp_path / "air.parquet", signals, "-o",
+                   tmp_path / "o.parquet")
+    a = [[-1.5] + [0.0] * (k - 1) for k in table.column("ny").to_pylist()]
+    bad = _rewrite(net, tmp_path / "bad.parquet", column="a", values=pa.array(a))
+    return run("validate", "--model", bad, SAMPLE / "validation" / "OP1-air.parquet", "-o",
+               tmp_path / "m.parquet")
+
+
+@pytest.mark.xfail(strict=True, reason="model.py / simulate.py: weights underflow to 0 and "
+                   "the blended recursion divides by zero; needs a width floor or a total-"
+                   "weight check with a clear error")
+@pytest.mark.parametrize("case", ["sigma_ne 1e-300", "ne 1e200"])
+def test_underflowing_weights_are_a_clear_error(case, tmp_path, net, signals):
+    one_line_error(_numerically_bad(case, tmp_path, net, signals))
+
+
+@pytest.mark.xfail(strict=True, reason="simulate.py: a network without a fuel path gives "
+                   "all-NaN lambda_s and exit 0; needs an error or a named warning")
+def test_a_one_path_network_warns_or_fails(tmp_path, net, signals):
+    res = _numerically_bad("one path", tmp_path, net, signals)
+    assert res.exit_code == 1 or "warning:" in res.stderr
+
+
+@pytest.mark.xfail(strict=True, reason="validate.py / simulate.py: an unstable network gives "
+                   "fit -inf and 1e300 errors with exit 0; needs an error or a named warning")
+def test_an_unstable_network_in_validate_warns_or_fails(tmp_path, net, signals):
+    res = _numerically_bad("unstable", tmp_path, net, signals)
+    assert res.exit_code == 1 or "unstable" in res.stderr
 
 
 def test_stdout_is_named_stdout(tmp_path):
