@@ -143,9 +143,9 @@ def test_psd_has_clock_notch():
     assert notch < 1e-2 * p[1:10].mean()
 
 
-def test_cli_design_and_metadata_round_trip(tmp_path):
+def test_cli_design_and_metadata_round_trip(tmp_path, figures):
     out = tmp_path / "exc.parquet"
-    png = tmp_path / "psd.png"
+    png = tmp_path / "plots"
     res = CliRunner().invoke(main, [
         "design-prbs", "--speed", "1500", "--signal", "fp", "--center", "4.0",
         "--amplitude", "0.25", "--order", "8", "--lead", "5", "--seed", "17",
@@ -162,7 +162,15 @@ def test_cli_design_and_metadata_round_trip(tmp_path):
     again = PrbsDesign.from_meta(meta)
     assert again.to_meta() == {k: v for k, v in meta.items() if k not in ("kind", "version")}
     np.testing.assert_array_equal(excitation_frame(again)["fp"], t.frame["fp"])
-    assert png.stat().st_size > 1000
+    # the figure is the Welch PSD of the written signal, up to 5 Hz, on a log axis
+    assert (png / "prbs-psd.png").exists()
+    ax = figures["prbs-psd.png"].axes[0]
+    (line,) = ax.get_lines()
+    f, p = excitation_psd(t.frame["fp"].to_numpy(), meta["rate"])
+    keep = (f > 0) & (f <= 5.0)
+    np.testing.assert_allclose(line.get_xdata(), f[keep])
+    np.testing.assert_allclose(line.get_ydata(), np.maximum(p[keep], 1e-12))
+    assert ax.get_yscale() == "log" and line.get_label() == "fp PRBS"
 
 
 def test_cli_refuses_clock_and_writes_nothing(tmp_path):

@@ -71,7 +71,7 @@ def test_a_network_validates_perfectly_on_its_own_data():
         assert r.in_network
 
 
-def test_cli_validate_and_report(tmp_path):
+def test_cli_validate_and_report(tmp_path, figures):
     net = published_network()
     files = []
     for i, (op, path) in enumerate([("OP1", "air"), ("OP1", "fuel"), ("OP2", "fuel")]):
@@ -93,6 +93,17 @@ def test_cli_validate_and_report(tmp_path):
     assert m["in_network"].tolist() == [True, True, False]  # OP2 fuel: extrapolated
     assert (m["fit_percent"].iloc[:2] > 80).all()
     assert (tmp_path / "plots" / "validation-air.png").exists()
+    # the fuel figure: one panel per fuel experiment, measured lambda as in the file, the
+    # simulated one as the metrics were computed from (the title carries the fit)
+    panels = [ax for ax in figures["validation-fuel.png"].axes if ax.get_visible()]
+    assert [ax.get_title() for ax in panels] == [
+        f"OP1/fuel: fit {m['fit_percent'].iloc[1]:.1f} %",
+        f"OP2/fuel: fit {m['fit_percent'].iloc[2]:.1f} %"]
+    measured, simulated = panels[1].get_lines()
+    np.testing.assert_array_equal(measured.get_ydata(),
+                                  read_table(files[2]).frame["lambda"].to_numpy())
+    err = simulated.get_ydata() - measured.get_ydata()
+    assert np.sqrt(np.mean(err**2)) == pytest.approx(m["rmse"].iloc[2], rel=1e-12)
     assert "extrapolated" in r.stderr
 
     local = tmp_path / "local.parquet"
