@@ -55,12 +55,14 @@ def test_import_keep_all_and_afr(tmp_path):
     np.testing.assert_allclose(table.frame["lambda"][ok], table.frame["AFR"][ok] / 14.7)
 
 
-def test_v2_unknown_field_warns_on_stderr(tmp_path):
+def test_v2_packed_bits_are_kept_as_flags(tmp_path):
     out = tmp_path / "v2.parquet"
-    result = _run(DATA / "v2.mlg", "-o", out)
+    result = _run(DATA / "v2.mlg", "--keep", "Engine Prot. RPM", "-o", out)
     assert result.exit_code == 0, result.output
-    assert "warning: v2.mlg: field 68" in result.stderr
-    assert read_table(out).meta["format_version"] == 2
+    assert "warning" not in result.stderr
+    table = read_table(out)
+    assert table.meta["format_version"] == 2
+    assert set(table.frame["Engine Prot. RPM"].dropna()) == {0.0}
 
 
 def test_blank_log_gives_an_empty_table_and_a_message(tmp_path):

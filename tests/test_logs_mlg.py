@@ -129,16 +129,25 @@ def test_long_values_are_physical(long):
     assert set(np.unique(long.physical("Gego"))) <= set(range(85, 111))
 
 
-def test_v2_header_values_and_unknown_field():
-    with pytest.warns(UserWarning, match=r"field 68 .*unknown type 16; skipped"):
-        log = read_mlg(DATA / "v2.mlg")
+def test_v2_header_values_and_packed_bits():
+    log = read_mlg(DATA / "v2.mlg")  # filterwarnings=error: type 16 decodes without one
     assert log.version == 2
     assert log.header["signature"] == "speeduino 202207: Speeduino 202207.1"
     assert log.header["capture_date"] == "Sun Nov 13 10:56:01 CET 2022"
     assert log.header["timestamp"] == "2022-11-13T09:56:01Z"
     assert log.header["embedded_tune_chars"] > 80_000  # the tune, kept out of the header
     assert log.n_records == 5019
-    assert len(log.channels) == 74
+    # 74 scalar fields, and descriptor 68 (type 16) as its two named bits
+    assert len(log.channels) == 76
+    bits = [c for c in log.channels if c.type_name == "BIT"]
+    assert [c.name for c in bits] == ["Engine Prot. RPM", "Engine Prot. CLT"]
+    assert all(c.display_style == "Active/Inactive" and c.is_bitfield for c in bits)
+    # the byte at record offset 134 is 0 in every record of this drive: no protection cut
+    raw = np.frombuffer((DATA / "v2.mlg").read_bytes(), np.uint8, offset=92612,
+                        count=5019 * 160).reshape(5019, 160)[:, 134]
+    for c in bits:
+        np.testing.assert_array_equal(log.raw[c.name], raw & 1 if "RPM" in c.name
+                                      else (raw >> 1) & 1)
     pw, tps = log.channel("PW"), log.channel("TPS")
     assert pw.units == "ms" and pw.scale == pytest.approx(1e-3)
     assert tps.scale == 0.5

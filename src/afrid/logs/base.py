@@ -4,12 +4,16 @@ A :class:`RawLog` keeps the values exactly as stored (``raw``) together with eac
 descriptor (:class:`Channel`: units, scale, transform, digits), so that a reader can be checked
 against a reference decoding bit for bit, and the physical value is computed in one place:
 ``physical = (raw + transform) * scale``.
+
+A reader may hand over its values lazily (:class:`LazyColumns`): a 1 GB binary log with a
+thousand channels then costs only the channels that are used.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+import re
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,7 +22,8 @@ import numpy as np
 
 from ..errors import LogFormatError
 
-__all__ = ["Channel", "Marker", "RawLog", "read_log_bytes"]
+__all__ = ["Channel", "Marker", "Mend", "RawLog", "LazyColumns", "header_fields",
+           "read_log_bytes"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,7 +36,9 @@ class Channel:
         As in the log (trailing NULs and blanks removed).
     type_name
         Storage type: ``U08``, ``S08``, ``U16``, ``S16``, ``U32``, ``S32``, ``S64``, ``F32``,
-        ``U08_BITFIELD``, ``U16_BITFIELD``, ``U32_BITFIELD``, or ``text`` for text logs.
+        ``U08_BITFIELD``, ``U16_BITFIELD``, ``U32_BITFIELD``, ``BIT`` (one bit of a packed
+        MLG bit field), ``text`` for text logs, ``flag`` for a text column of words
+        (``On``/``Off`` ...), or the MDF data type.
     scale, transform
         ``physical = (raw + transform) * scale``.
     digits
@@ -66,8 +73,8 @@ class Channel:
     @property
     def is_bitfield(self) -> bool:
         """True for bit fields and other integer flags that must not be interpolated."""
-        return self.type_name.endswith("BITFIELD") or self.display_style != "Float" or (
-            self.units.lower() == "bits"
+        return self.type_name.endswith("BITFIELD") or self.type_name in ("BIT", "flag") or (
+            self.display_style != "Float" or self.units.lower() == "bits"
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -101,6 +108,66 @@ class Marker:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Mend:
+    """One repair a reader or the resampling made to a log: which rule, where, how many records.
+
+    ``rule`` is one of ``stale-first-record``, ``non-finite-time``, ``time-reset``,
+    ``repeated-time``, ``clock-jump``, ``missing-cells`` (docs/real-logs.md).
+    """
+
+    rule: str
+    where: str
+    records: int
+    how: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"rule": self.rule, "where": self.where, "records": int(self.records),
+                "how": self.how}
+
+
+class LazyColumns(Mapping):
+    """Channel values decoded on first use; ``load(names)`` decodes several in one pass.
+
+    Parameters
+    ----------
+    names
+        Every channel's name, in file order.
+    n_rows
+        The number of records (every column has this length).
+    decode
+        ``decode(names) -> {name: array}``, called with the names not decoded yet.
+    """
+
+    def __init__(self, names: Iterable[str], n_rows: int,
+                 decode: Callable[[list[str]], dict[str, np.ndarray]]) -> None:
+        self._names = list(names)
+        self._known = set(self._names)
+        self.n_rows = int(n_rows)
+        self._decode = decode
+        self._cache: dict[str, np.ndarray] = {}
+
+    def load(self, names: Iterable[str]) -> None:
+        todo = [n for n in dict.fromkeys(names) if n in self._known and n not in self._cache]
+        if todo:
+            self._cache.update(self._decode(todo))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._known:
+            raise KeyError(name)
+        self.load([name])
+        return self._cache[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._known
+
+
+@dataclass(frozen=True, kw_only=True)
 class RawLog:
     """An ECU log as read: channel descriptors, raw values, time axis, markers, header.
 
@@ -109,26 +176,34 @@ class RawLog:
     source
         File name, for messages and metadata.
     format
-        ``MLVLG``, ``MSL`` or ``CSV``.
+        ``MLVLG``, ``MSL``, ``CSV`` or ``MDF``.
     version
-        Format version (MLG 1 or 2), ``None`` for text logs.
+        Format version (MLG 1 or 2, MDF 3 or 4), ``None`` for text logs.
     header
         What the file says about itself: ``signature`` (ECU firmware), ``capture_date``,
         ``timestamp`` (ISO 8601, MLG only), ``info`` (the header lines).
     channels
         Descriptors, in file order.
     raw
-        Stored values per channel name, one entry per record.
+        Stored values per channel name, one entry per record (a mapping, or
+        :class:`LazyColumns`).
     time
         Time of each record [s] as logged (not yet uniform, not yet from 0).
     time_source
         Where ``time`` came from (``"field 'Time'"`` or ``"block timestamps"``).
     time_channel
         The channel that holds the time, if any (left out of ``--keep all``).
+    time_resolution
+        The smallest time step the log can express [s] (``10 ** -digits`` of the time
+        channel), or ``None`` when unknown; the default rate is rounded to it.
     ticks
         MLG only: each record's raw block timestamp (10 us ticks, wrapping at 65536).
     markers
         Markers, in file order.
+    mends
+        Repairs the reader made (dropped records, cells read as missing).
+    rates
+        MDF only: each channel's own sample interval [s], for the anti-alias check.
     """
 
     source: str
@@ -140,8 +215,11 @@ class RawLog:
     time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     time_source: str = ""
     time_channel: str | None = None
+    time_resolution: float | None = None
     ticks: np.ndarray | None = None
     markers: tuple[Marker, ...] = ()
+    mends: tuple[Mend, ...] = ()
+    rates: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.channels]
@@ -149,7 +227,11 @@ class RawLog:
         if missing:
             raise ValueError(f"raw must hold every channel, missing {missing!r}")
         n = len(self.time)
-        bad = {k: len(v) for k, v in self.raw.items() if len(v) != n}
+        lazy_rows = getattr(self.raw, "n_rows", None)
+        if lazy_rows is not None:
+            bad = {} if lazy_rows == n else {"all": lazy_rows}
+        else:
+            bad = {k: len(v) for k, v in self.raw.items() if len(v) != n}
         if bad:
             raise ValueError(f"every channel must have {n} values like time, got {bad!r}")
 
@@ -168,6 +250,11 @@ class RawLog:
                 return c
         raise KeyError(name)
 
+    def load(self, names: Iterable[str]) -> None:
+        """Decode several channels in one pass (a no-op for values already in memory)."""
+        if isinstance(self.raw, LazyColumns):
+            self.raw.load(names)
+
     def physical(self, name: str) -> np.ndarray:
         """Physical values of ``name`` as float64: ``(raw + transform) * scale``."""
         c = self.channel(name)
@@ -185,3 +272,18 @@ def read_log_bytes(path: str | os.PathLike, name: str | None = None) -> tuple[by
         return p.read_bytes(), name
     except OSError as exc:
         raise LogFormatError(f"{name}: cannot be read ({exc.strerror or exc})") from exc
+
+
+_CAPTURE = re.compile(r"capture date:\s*(.+)", re.IGNORECASE)
+
+
+def header_fields(lines: list[str]) -> dict[str, Any]:
+    """``info`` (the header lines), ``signature`` (the first line unless it is the capture
+    date) and ``capture_date``, as TunerStudio writes them at the top of every log."""
+    out: dict[str, Any] = {"info": list(lines)}
+    if lines and not _CAPTURE.match(lines[0]):
+        out["signature"] = lines[0]
+    for line in lines:
+        if m := _CAPTURE.match(line):
+            out["capture_date"] = m.group(1).strip()
+    return out
