@@ -118,10 +118,6 @@ def test_missing_channels_are_refused(channels, kwargs, match):
         to_signals([log], **kwargs)
 
 
-def test_time_running_backwards_is_refused():
-    log = _log([0.0, 0.1, 0.05, 0.2], RPM=np.full(4, 900.0), Lambda=np.ones(4))
-    with pytest.raises(DataError, match=r"time must not decrease, but record 2 is at 0.05 s"):
-        to_signals([log])
 
 
 def test_parse_mapping():
@@ -134,7 +130,9 @@ def test_parse_mapping():
 
 @pytest.fixture(scope="module")
 def long_table():
-    return to_signals([read_mlg(DATA / "long.mlg")], keep="MAP,Gego,CLT")
+    # long.mlg starts with two records at 0 s: the second is re-timed, with a warning
+    with pytest.warns(UserWarning, match=r"long.mlg: record 1: 1 record\(s\) stamped"):
+        return to_signals([read_mlg(DATA / "long.mlg")], keep="MAP,Gego,CLT")
 
 
 def test_long_drive_table(long_table):

@@ -99,12 +99,15 @@ class Channel:
 class Marker:
     """A marker the driver or the logger set: its time [s] on the log's time axis and text.
 
-    ``tick`` is the raw block timestamp (MLG: 10 us ticks, wrapping at 65536).
+    ``tick`` is the raw block timestamp (MLG: 10 us ticks, wrapping at 65536); ``record``
+    the index of the record before the marker (-1: before the first), which places the
+    marker on the table's axis when the time stamps needed mending.
     """
 
     time: float
     message: str = ""
     tick: int | None = None
+    record: int = -1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -204,6 +207,9 @@ class RawLog:
         Repairs the reader made (dropped records, cells read as missing).
     rates
         MDF only: each channel's own sample interval [s], for the anti-alias check.
+    missing
+        Text logs: per channel with cells that are not a number (empty, ``NaN``, ``Infinity``
+        ...), ``(record, line, cell)`` of the first; those values are NaN in ``raw``.
     """
 
     source: str
@@ -220,6 +226,7 @@ class RawLog:
     markers: tuple[Marker, ...] = ()
     mends: tuple[Mend, ...] = ()
     rates: Mapping[str, float] = field(default_factory=dict)
+    missing: Mapping[str, tuple[int, int, str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.channels]

@@ -5,8 +5,8 @@ over USB: 57-86 ms around a median of 69 ms), the logger stops and restarts (min
 data), and the engine stalls and is restarted in the middle of a drive. afrid needs a uniform
 time axis, so every log is resampled to one rate, but nothing is interpolated across a hole:
 
-- a **gap** is an interval between two records longer than ``max_gap``; grid points inside it
-  hold NaN;
+- a **gap** is an interval between two records longer than ``max_gap``, or a break in the
+  log's clock (a time reset, a jump far beyond the log's span); grid points inside it hold NaN;
 - **engine-off** is where ``ne < min_rpm`` (values kept: they are real);
 - a **short** run is a stretch of running engine shorter than ``min_segment``.
 
@@ -14,13 +14,13 @@ The ``segment`` column numbers the usable stretches 0, 1, 2 ... and holds
 :data:`OFF_SEGMENT` (-1) on every other sample; the metadata lists every stretch with its
 start, end and reason. Continuous channels are interpolated linearly between neighbouring
 records; bit fields and flags are held (previous record), since a blend of two bit patterns
-means nothing.
+means nothing. The time stamps real loggers write are mended first (:mod:`afrid.logs.mend`).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,13 +29,17 @@ import pandas as pd
 from ..errors import DataError, LogFormatError
 from ..files import Table
 from .base import RawLog
+from .mend import Axis, mend_time, warn_mends
 
 __all__ = [
     "OFF_SEGMENT",
     "CANDIDATES",
     "COLUMN_UNITS",
+    "RANGES",
+    "Resampling",
     "resolve_mapping",
     "parse_mapping",
+    "default_sample_time",
     "to_signals",
 ]
 
@@ -53,8 +57,61 @@ CANDIDATES: dict[str, tuple[str, ...]] = {
 }
 COLUMN_UNITS = {"time": "s", "ne": "1/min", "tr": "%", "fp": "ms", "lambda": "-",
                 "maf": "g/s", "segment": "-"}
-_FP_UNITS = {"ms": 1.0, "msec": 1.0, "": 1.0, "us": 1e-3, "µs": 1e-3, "usec": 1e-3,
-             "s": 1e3, "sec": 1e3}
+#: Physically possible values of the mapped columns, in afrid's units; lambda 0 is how
+#: Speeduino and TunerStudio report "no reading" (no wideband, sensor warming up).
+RANGES: dict[str, tuple[float, float]] = {
+    "ne": (0.0, 30_000.0), "tr": (-10.0, 150.0), "fp": (0.0, 1000.0),
+    "lambda": (0.3, 10.0), "maf": (0.0, 10_000.0),
+}
+_UNITS: dict[str, dict[str, float]] = {
+    "ne": {"": 1.0, "rpm": 1.0, "1/min": 1.0, "min-1": 1.0, "u/min": 1.0, "/min": 1.0},
+    "tr": {"": 1.0, "%": 1.0, "pct": 1.0, "percent": 1.0},
+    "fp": {"ms": 1.0, "msec": 1.0, "": 1.0, "us": 1e-3, "µs": 1e-3, "μs": 1e-3, "usec": 1e-3,
+           "s": 1e3, "sec": 1e3},
+    "lambda": {"": 1.0, "-": 1.0, "lambda": 1.0, "1": 1.0},
+    "afr": {"": 1.0, "afr": 1.0, "o2": 1.0, "-": 1.0, ":1": 1.0},
+    "maf": {"": 1.0, "g/s": 1.0, "kg/h": 1.0 / 3.6},
+}
+_MAX_SAMPLES = 5e7  # 58 days at 10 Hz: beyond that the time channel is corrupt
+_RUNNING, _GAP, _OFF, _SHORT = 0, 1, 2, 3
+_REASONS = {_RUNNING: "running", _GAP: "gap", _OFF: "engine-off", _SHORT: "short"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Resampling:
+    """How every log of one table is put on its grid.
+
+    ``sample_time`` [s] (``None``: the logs have too few records for a rate), ``max_gap``
+    [s], ``min_rpm`` [1/min], ``min_segment`` [s].
+    """
+
+    sample_time: float | None
+    max_gap: float
+    min_rpm: float
+    min_segment: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Selection:
+    """Which channels of one log feed the table: ``{column: channel}`` and the kept ones."""
+
+    columns: dict[str, str]
+    kept: list[str]
+    afr_stoich: float | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Grid:
+    """The uniform grid over a mended time axis: neighbours, weights, samples in gaps."""
+
+    time: np.ndarray
+    left: np.ndarray
+    weight: np.ndarray
+    in_gap: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.time)
 
 
 def parse_mapping(items: Sequence[str]) -> dict[str, str]:
@@ -86,10 +143,11 @@ def _find(log: RawLog, names: Sequence[str]) -> str | None:
         if n in have:
             return n
     folded = {h.casefold(): h for h in have}
-    for n in names:
-        if n.casefold() in folded:
-            return folded[n.casefold()]
-    return None
+    return next((folded[n.casefold()] for n in names if n.casefold() in folded), None)
+
+
+def _channel_list(log: RawLog) -> str:
+    return ", ".join(log.names) or "none"
 
 
 def resolve_mapping(
@@ -105,33 +163,29 @@ def resolve_mapping(
     LogFormatError
         No channel for ``ne`` or for lambda, or an override names a channel not in the log.
     """
-    overrides = dict(overrides or {})
-    have = ", ".join(log.names) or "none"
-    for col, chan in overrides.items():
-        if chan not in log.names:
-            found = _find(log, [chan])
-            if found is None:
-                raise LogFormatError(
-                    f"{log.source}: --map {col}={chan}: the log has no channel {chan!r} "
-                    f"(channels: {have})"
-                )
-            overrides[col] = found
+    chosen: dict[str, str] = {}
+    for col, chan in (overrides or {}).items():
+        found = _find(log, [chan])
+        if found is None:
+            raise LogFormatError(
+                f"{log.source}: --map {col}={chan}: the log has no channel {chan!r} "
+                f"(channels: {_channel_list(log)})"
+            )
+        chosen[col] = found
     wanted = [c for c in CANDIDATES if c not in ("lambda", "afr")]
     wanted += ["afr"] if afr_stoich is not None else ["lambda"]
-    mapping: dict[str, str] = {}
-    for col in wanted:
-        chan = overrides.get(col) or _find(log, CANDIDATES[col])
-        if chan is not None:
-            mapping[col] = chan
+    mapping = {col: chan for col in wanted
+               if (chan := chosen.get(col) or _find(log, CANDIDATES[col])) is not None}
     if "ne" not in mapping:
         raise LogFormatError(
             f"{log.source}: no engine speed channel (tried {', '.join(CANDIDATES['ne'])}); "
-            f"name it with --map ne=CHANNEL (channels: {have})"
+            f"name it with --map ne=CHANNEL (channels: {_channel_list(log)})"
         )
     if afr_stoich is not None and "afr" not in mapping:
         raise LogFormatError(
             f"{log.source}: --afr-stoich needs an AFR channel (tried "
-            f"{', '.join(CANDIDATES['afr'])}); name it with --map afr=CHANNEL (channels: {have})"
+            f"{', '.join(CANDIDATES['afr'])}); name it with --map afr=CHANNEL (channels: "
+            f"{_channel_list(log)})"
         )
     if afr_stoich is None and "lambda" not in mapping:
         afr = _find(log, CANDIDATES["afr"])
@@ -141,45 +195,64 @@ def resolve_mapping(
         )
         raise LogFormatError(
             f"{log.source}: no lambda channel (tried {', '.join(CANDIDATES['lambda'])}); "
-            f"{hint} (channels: {have})"
+            f"{hint} (channels: {_channel_list(log)})"
         )
     return mapping
 
 
-def _column(log: RawLog, col: str, chan: str, afr_stoich: float | None) -> np.ndarray:
-    values = log.physical(chan)
-    units = log.channel(chan).units.strip().lower()
-    if col == "fp":
-        if units not in _FP_UNITS:
-            raise LogFormatError(
-                f"{log.source}: pulse width channel {chan!r} must be in ms, us or s, got "
-                f"units {units!r}; map another channel with --map fp=CHANNEL"
-            )
-        return values * _FP_UNITS[units]
+def _column(log: RawLog, col: str, chan: str, rows: np.ndarray,
+            afr_stoich: float | None) -> np.ndarray:
+    """A mapped column in afrid's units, on the mended records, its range checked."""
+    values = log.physical(chan)[rows]
+    units = log.channel(chan).units.strip()
+    factor = _UNITS[col].get(units.lower(), _UNITS[col].get(units))
+    if factor is None:
+        raise LogFormatError(
+            f"{log.source}: channel {chan!r} ({col}) has units {units!r}; afrid converts "
+            f"{', '.join(repr(u) for u in _UNITS[col] if u) or 'none'}: map another channel "
+            f"with --map {col}=CHANNEL"
+        )
+    values = values * factor if factor != 1.0 else values
     if col == "afr":
-        return values / afr_stoich
+        lam = values / afr_stoich
+        _check_range(log, "lambda", chan, lam)
+        return lam
     if col == "lambda" and len(values) and np.nanmedian(values) > 5.0:
         raise LogFormatError(
             f"{log.source}: lambda channel {chan!r} must hold lambda (about 1), got a median "
             f"of {np.nanmedian(values):.4g}, an AFR; give --afr-stoich 14.7 --map afr={chan}"
         )
+    _check_range(log, col, chan, values)
     return values
 
 
-def _keep_names(log: RawLog, keep: Sequence[str] | str, time_channel: str | None) -> list[str]:
-    if isinstance(keep, str):
-        keep = [keep]
+def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray) -> None:
+    lo, hi = RANGES[col]
+    bad = ~np.isfinite(values) | (values < lo) | (values > hi)
+    if col == "lambda":
+        bad &= values != 0.0
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise LogFormatError(
+            f"{log.source}: channel {chan!r} ({col}) must lie within {lo:g} to {hi:g} "
+            f"{COLUMN_UNITS.get(col, '')}".rstrip()
+            + f", got {values[k]!r} at record {k}; its scale or units are wrong, or it is "
+            f"not {col}: map another channel with --map {col}=CHANNEL"
+        )
+
+
+def _keep_names(log: RawLog, keep: Sequence[str] | str) -> list[str]:
     names: list[str] = []
-    for item in keep:
+    for item in [keep] if isinstance(keep, str) else keep:
         for part in filter(None, (p.strip() for p in item.split(","))):
             if part.lower() == "all":
-                names += [n for n in log.names if n != time_channel]
+                names += [n for n in log.names if n != log.time_channel]
                 continue
             found = _find(log, [part])
             if found is None:
                 raise LogFormatError(
                     f"{log.source}: --keep {part}: the log has no channel {part!r} "
-                    f"(channels: {', '.join(log.names)})"
+                    f"(channels: {_channel_list(log)})"
                 )
             names.append(found)
     return list(dict.fromkeys(names))
@@ -195,17 +268,27 @@ def _runs(state: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(state[a])) for a, b in zip(starts, ends, strict=True)]
 
 
-_MAX_SAMPLES = 5e7  # 58 days at 10 Hz: beyond that the time channel is corrupt
-_RUNNING, _GAP, _OFF, _SHORT = 0, 1, 2, 3
-_REASONS = {_RUNNING: "running", _GAP: "gap", _OFF: "engine-off", _SHORT: "short"}
+def default_sample_time(log: RawLog) -> float | None:
+    """The median record interval, rounded to the log's time resolution.
 
-
-def _median_interval(log: RawLog) -> float:
-    dt = np.diff(log.time)
+    The resolution is what the time channel can express (``10 ** -digits``: 1 ms for
+    TunerStudio's ``Time``, whose CSV export prints 3 decimals), so that a session's ``.mlg``
+    and its ``.csv`` export, whose stamps differ by less than that, get the same grid. When
+    that rounding would move the interval by more than 5 % (a 12.5 ms interval on a 10 ms
+    resolution), it is rounded to 1 us instead. ``None``: fewer than two distinct stamps.
+    """
+    t = np.asarray(log.time, dtype=np.float64)
+    dt = np.diff(t[np.isfinite(t)])
     dt = dt[dt > 0]
     if not len(dt):
-        raise DataError(f"{log.source}: needs at least two records at different times")
-    return float(np.median(dt))
+        return None
+    median = float(np.median(dt))
+    res = log.time_resolution
+    if res and res > 0:
+        rounded = round(median / res) * res
+        if rounded > 0 and abs(rounded - median) <= 0.05 * median:
+            return round(rounded, 9)
+    return round(median, 6) or None
 
 
 def to_signals(
@@ -233,8 +316,8 @@ def to_signals(
     keep
         Original channels to keep, under their names in the log, or ``"all"``.
     rate
-        Sample rate of the table [Hz]; default the inverse of the first log's median
-        record interval (rounded to 1 us).
+        Sample rate of the table [Hz]; default from the first log's median record interval
+        (:func:`default_sample_time`).
     max_gap
         Longest record interval [s] interpolated across; default 5 sample intervals.
     min_rpm
@@ -246,40 +329,33 @@ def to_signals(
     -------
     Table
         ``time, ne, tr, fp, lambda`` (those mapped), the kept channels, ``segment`` (and
-        ``log`` for several logs); the metadata of the module docstring.
+        ``log`` for several logs); the metadata of the module docstring, with ``mends``.
 
     Raises
     ------
     LogFormatError
-        No speed or lambda channel, a mapped or kept channel missing.
+        No speed or lambda channel, a mapped or kept channel missing, a mapped channel out of
+        its physical range or in units afrid cannot convert.
     DataError
-        Time running backwards, fewer than two records, a bad rate.
+        A bad rate or option, a time axis too long for the rate.
+
+    Warns
+    -----
+    UserWarning
+        One per mend of the time stamps (docs/real-logs.md), and for logs of 0 or 1 record.
     """
     if not logs:
         raise ValueError("logs must hold at least one log, got none")
-    for name, value in (("rate", rate), ("max_gap", max_gap)):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise DataError(f"{name} must be a positive number, got {value!r}")
-    if afr_stoich is not None and not (np.isfinite(afr_stoich) and afr_stoich > 0):
-        raise DataError(f"afr_stoich must be a positive number, got {afr_stoich!r}")
-    if min_segment < 0:
-        raise DataError(f"min_segment must be >= 0, got {min_segment!r}")
-    if rate is not None:
-        dt: float | None = 1.0 / rate
-    else:
-        usable = [log for log in logs if len(np.unique(log.time)) >= 2]
-        dt = round(_median_interval(usable[0]), 6) if usable else None
-    gap = max_gap if max_gap is not None else (5.0 * dt if dt else 0.0)
-
+    grid = _resampling(logs, rate=rate, max_gap=max_gap, min_rpm=min_rpm,
+                       min_segment=min_segment, afr_stoich=afr_stoich)
     frames: list[pd.DataFrame] = []
     per_log: list[dict[str, Any]] = []
     units: dict[str, str] = {"time": "s"}
     next_id = 0
     for log in logs:
-        frame, info, next_id = _one(
-            log, mapping=mapping, afr_stoich=afr_stoich, keep=keep, dt=dt, gap=gap,
-            min_rpm=min_rpm, min_segment=min_segment, first_id=next_id,
-        )
+        selection = _Selection(columns=resolve_mapping(log, mapping, afr_stoich=afr_stoich),
+                               kept=_keep_names(log, keep), afr_stoich=afr_stoich)
+        frame, info, next_id = _log_table(log, selection, grid, next_id)
         for col in frame.columns:
             units.setdefault(col, info["units"][col])
         if len(logs) > 1:
@@ -287,12 +363,12 @@ def to_signals(
         frames.append(frame)
         per_log.append(info)
     frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
-    cols = [c for c in frame.columns if c != "segment"] + ["segment"]
-    frame = frame[cols]
+    frame = frame[[c for c in frame.columns if c != "segment"] + ["segment"]]
+    dt = grid.sample_time
     meta: dict[str, Any] = {
         "rate": 1.0 / dt if dt else None,
         "sample_time": dt,
-        "max_gap": gap,
+        "max_gap": grid.max_gap,
         "min_rpm": min_rpm,
         "min_segment": min_segment,
         "off_segment": OFF_SEGMENT,
@@ -301,118 +377,158 @@ def to_signals(
     }
     if len(per_log) == 1:
         meta.update({k: v for k, v in per_log[0].items() if k != "units"})
-    source = ", ".join(log.source for log in logs)
-    return Table(frame=frame, meta=meta, source=source)
+    return Table(frame=frame, meta=meta, source=", ".join(log.source for log in logs))
 
 
-def _one(log, *, mapping, afr_stoich, keep, dt, gap, min_rpm, min_segment, first_id):
-    cols = resolve_mapping(log, mapping, afr_stoich=afr_stoich)
-    kept = _keep_names(log, keep, log.time_channel)
+def _resampling(logs: Sequence[RawLog], *, rate, max_gap, min_rpm, min_segment,
+                afr_stoich) -> Resampling:
+    """The options, checked, and the sample time (from ``rate`` or the first usable log)."""
+    for name, value in (("rate", rate), ("max_gap", max_gap), ("afr_stoich", afr_stoich)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise DataError(f"{name} must be a positive number, got {value!r}")
+    if not (np.isfinite(min_rpm) and min_rpm >= 0):
+        raise DataError(f"min_rpm must be a number >= 0, got {min_rpm!r}")
+    if not (np.isfinite(min_segment) and min_segment >= 0):
+        raise DataError(f"min_segment must be a number >= 0, got {min_segment!r}")
+    if rate is not None:
+        dt: float | None = 1.0 / rate
+    else:
+        dt = next((s for log in logs if (s := default_sample_time(log))), None)
+    gap = max_gap if max_gap is not None else (5.0 * dt if dt else 0.0)
+    return Resampling(sample_time=dt, max_gap=gap, min_rpm=min_rpm, min_segment=min_segment)
 
-    t = np.asarray(log.time, dtype=np.float64)
-    step = np.diff(t)
-    if (step < 0).any():
-        k = int(np.flatnonzero(step < 0)[0]) + 1
-        raise DataError(
-            f"{log.source}: time must not decrease, but record {k} is at {t[k]:.6g} s after "
-            f"{t[k - 1]:.6g} s; the log holds several sessions: split it"
-        )
-    if not np.isfinite(t).all():
-        raise DataError(f"{log.source}: time holds NaN or infinite values")
-    unique = np.concatenate([[True], step > 0])[: len(t)]  # repeated stamps: keep the first
-    t = t[unique]
-    if len(t) >= 2 and dt:
-        span_n = (t[-1] - t[0]) / dt
-        if span_n > _MAX_SAMPLES:
-            raise DataError(
-                f"{log.source}: the time axis spans {t[-1] - t[0]:.6g} s, {span_n:.3g} samples "
-                f"at {1 / dt:.6g} Hz (limit {_MAX_SAMPLES:.0e}); check the time channel or "
-                "give a lower --rate"
-            )
-        n = int(np.floor(span_n + 1e-9)) + 1
-        grid = t[0] + dt * np.arange(n)
-        left = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
-        span = t[left + 1] - t[left]
-        w = np.clip((grid - t[left]) / span, 0.0, 1.0)
-        in_gap = (span > gap) & (w > 0) & (w < 1)
-    else:  # no records, or one: nothing to resample
-        warnings.warn(
-            f"{log.source}: has {log.n_records} record(s) (the logger stopped before logging "
-            "began?); its table is empty" if log.n_records == 0 else
-            f"{log.source}: has a single record; its table has one row",
-            UserWarning,
-            stacklevel=3,
-        )
+
+def _log_table(log: RawLog, selection: _Selection, grid: Resampling,
+               first_id: int) -> tuple[pd.DataFrame, dict[str, Any], int]:
+    """One log's table: mend the time stamps, resample, mark segments, gather metadata."""
+    names = list(selection.columns.values()) + selection.kept
+    log.load(names)
+    axis = mend_time(log, names=list(selection.columns.values()),
+                     sample_time=grid.sample_time, max_gap=grid.max_gap)
+    warn_mends(log.source, axis.mends)
+    on_grid = _grid(log, axis, grid)
+    data, units = _resampled(log, selection, axis, on_grid)
+    segment, segments, next_id = _segments(data, on_grid, grid, first_id)
+    data["segment"] = segment
+    units["segment"] = "-"
+    info = _log_info(log, selection, axis, units, segments)
+    return pd.DataFrame(data), info, next_id
+
+
+def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
+    """Grid points over the mended axis: left neighbour, weight, whether in a gap."""
+    t, dt = axis.time, grid.sample_time
+    if len(t) < 2 or not dt:
+        _warn_few(log, len(t))
         n = len(t)
-        left = np.zeros(n, dtype=np.int64)
-        w = np.zeros(n)
-        in_gap = np.zeros(n, dtype=bool)
-    hold_at = np.where(w >= 1.0, left + 1, left)
-    nxt = np.minimum(left + 1, max(len(t) - 1, 0))
+        zeros = np.zeros(n)
+        return _Grid(time=zeros, left=np.zeros(n, dtype=np.int64), weight=zeros,
+                     in_gap=np.zeros(n, dtype=bool))
+    span_n = (t[-1] - t[0]) / dt
+    if span_n > _MAX_SAMPLES:
+        raise DataError(
+            f"{log.source}: the time axis spans {t[-1] - t[0]:.6g} s, {span_n:.3g} samples "
+            f"at {1 / dt:.6g} Hz (limit {_MAX_SAMPLES:.0e}); check the time channel or "
+            "give a lower --rate"
+        )
+    n = int(np.floor(span_n + 1e-9)) + 1
+    at = t[0] + dt * np.arange(n)
+    left = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 2)
+    span = t[left + 1] - t[left]
+    w = np.clip((at - t[left]) / span, 0.0, 1.0)
+    broken = np.zeros(len(t), dtype=bool)
+    broken[axis.breaks] = True  # the interval before record k is a break in the clock
+    in_gap = ((span > grid.max_gap) | broken[left + 1]) & (w > 0) & (w < 1)
+    return _Grid(time=dt * np.arange(n), left=left, weight=w, in_gap=in_gap)
 
-    def linear(values: np.ndarray) -> np.ndarray:
-        v = values[unique]
-        out = v[left] + w * (v[nxt] - v[left])
-        out[in_gap] = np.nan
+
+def _warn_few(log: RawLog, n: int) -> None:
+    import warnings
+
+    warnings.warn(
+        f"{log.source}: has {n} record(s) (the logger stopped before logging "
+        "began?); its table is empty" if n == 0 else
+        f"{log.source}: has a single record; its table has one row",
+        UserWarning,
+        stacklevel=4,
+    )
+
+
+def _resampled(log: RawLog, selection: _Selection, axis: Axis,
+               g: _Grid) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The mapped columns (linear) and the kept channels (linear, or held if flags)."""
+    last = max(len(axis.rows) - 1, 0)
+    nxt = np.minimum(g.left + 1, last)
+    hold_at = np.where(g.weight >= 1.0, nxt, g.left)
+
+    def linear(v: np.ndarray) -> np.ndarray:
+        out = v[g.left] + g.weight * (v[nxt] - v[g.left]) if len(v) else v[:0]
+        out[g.in_gap] = np.nan
         return out
 
-    def hold(values: np.ndarray) -> np.ndarray:
-        v = values[unique]
-        out = v[hold_at].astype(np.float64)
-        out[in_gap] = np.nan
+    def hold(v: np.ndarray) -> np.ndarray:
+        out = v[hold_at].astype(np.float64) if len(v) else v[:0]
+        out[g.in_gap] = np.nan
         return out
 
-    data: dict[str, np.ndarray] = {"time": (dt or 0.0) * np.arange(n)}
+    data: dict[str, np.ndarray] = {"time": g.time}
     units: dict[str, str] = {"time": "s"}
     for col in ("ne", "tr", "fp", "afr", "lambda", "maf"):
-        if col in cols:
+        if col in selection.columns:
             name = "lambda" if col == "afr" else col
-            data[name] = linear(_column(log, col, cols[col], afr_stoich))
+            values = _column(log, col, selection.columns[col], axis.rows, selection.afr_stoich)
+            data[name] = linear(values)
             units[name] = COLUMN_UNITS[name]
-    for chan in kept:
+    for chan in selection.kept:
         c = log.channel(chan)
         name = chan if chan not in data and chan not in ("segment", "log") else f"{chan} (log)"
-        data[name] = hold(log.physical(chan)) if c.is_bitfield else linear(log.physical(chan))
+        values = log.physical(chan)[axis.rows]
+        data[name] = hold(values) if c.is_bitfield else linear(values)
         units[name] = c.units
+    return data, units
 
-    state = np.full(n, _RUNNING, dtype=np.int8)
-    state[data["ne"] < min_rpm] = _OFF
-    state[in_gap] = _GAP
-    runs = _runs(state)
-    for a, b, s in runs:
-        if s == _RUNNING and (b - a + 1) * (dt or 0.0) < min_segment:
+
+def _segments(data: dict[str, np.ndarray], g: _Grid, grid: Resampling,
+              first_id: int) -> tuple[np.ndarray, list[dict[str, Any]], int]:
+    """The ``segment`` column and the list of stretches with their reasons."""
+    dt = grid.sample_time or 0.0
+    state = np.full(g.n, _RUNNING, dtype=np.int8)
+    state[data["ne"] < grid.min_rpm] = _OFF
+    state[g.in_gap] = _GAP
+    for a, b, s in _runs(state):
+        if s == _RUNNING and (b - a + 1) * dt < grid.min_segment:
             state[a:b + 1] = _SHORT
-    runs = _runs(state)
-    segment = np.full(n, OFF_SEGMENT, dtype=np.int64)
+    segment = np.full(g.n, OFF_SEGMENT, dtype=np.int64)
     segments = []
-    for a, b, s in runs:
-        entry = {"id": OFF_SEGMENT, "start": float(data["time"][a]),
-                 "end": float(data["time"][b]), "reason": _REASONS[s]}
+    for a, b, s in _runs(state):
+        entry = {"id": OFF_SEGMENT, "start": float(g.time[a]), "end": float(g.time[b]),
+                 "reason": _REASONS[s]}
         if s == _RUNNING:
             entry["id"] = first_id
             segment[a:b + 1] = first_id
             first_id += 1
         segments.append(entry)
-    data["segment"] = segment
-    units["segment"] = "-"
+    return segment, segments, first_id
 
-    t0 = float(t[0]) if len(t) else 0.0
-    mapping_used = {("lambda" if k == "afr" else k): v for k, v in cols.items()}
-    info: dict[str, Any] = {
+
+def _log_info(log: RawLog, selection: _Selection, axis: Axis, units: dict[str, str],
+              segments: list[dict[str, Any]]) -> dict[str, Any]:
+    t0 = float(axis.time[0]) if len(axis.time) else 0.0
+    return {
         "source": log.source,
         "format": log.format,
         "format_version": log.version,
         "header": dict(log.header),
         "records": log.n_records,
-        "duplicate_times_dropped": int((~unique).sum()),
         "time_source": log.time_source,
-        "start_offset": t0,
-        "mapping": mapping_used,
-        "afr_stoich": afr_stoich,
-        "kept": kept,
+        "start_offset": float(axis.start_offset),
+        "mapping": {("lambda" if k == "afr" else k): v for k, v in selection.columns.items()},
+        "afr_stoich": selection.afr_stoich,
+        "kept": selection.kept,
         "units": units,
         "channels": [c.as_dict() for c in log.channels],
-        "markers": [{"time": float(m.time - t0), "message": m.message} for m in log.markers],
+        "markers": [{"time": float(axis.marker_time(m) - t0), "message": m.message}
+                    for m in log.markers],
+        "mends": [m.as_dict() for m in (*log.mends, *axis.mends)],
         "segments": segments,
     }
-    return pd.DataFrame(data), info, first_id

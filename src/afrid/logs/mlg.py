@@ -542,7 +542,7 @@ def _markers(buf, marker_at, starts: np.ndarray, time: np.ndarray,
             t = float(time[k]) + ((tick - int(ticks[k])) % 65536) * _TICK
         else:
             t = float(time[0]) if len(time) else 0.0
-        markers.append(Marker(time=t, message=msg, tick=tick))
+        markers.append(Marker(time=t, message=msg, tick=tick, record=k))
     return tuple(markers)
 
 
