@@ -77,7 +77,7 @@ def test_blank_log_gives_an_empty_table_and_a_message(tmp_path):
     ("make", "args", "message"),
     [
         (lambda p: p.write_bytes(b"MLVLX\x00" + (DATA / "short.mlg").read_bytes()[6:]), (),
-         "byte 0: is binary but not a MegaLogViewer log"),
+         "byte 0: is binary but neither a MegaLogViewer log"),
         (lambda p: p.write_bytes((DATA / "short.mlg").read_bytes()[:-20]), (),
          "needs 153 bytes"),
         (lambda p: p.write_text("Time;TPS;Lambda\ns;%;\n0;1;1\n0.1;1;1\n"), (),

@@ -100,7 +100,7 @@ def test_bad_text_logs_name_the_line(text, match):
 def test_binary_file_that_is_not_mlg_is_refused(tmp_path):
     path = tmp_path / "log.dat"
     path.write_bytes(b"PAR1\x00\x01\x02" * 10)
-    with pytest.raises(LogFormatError, match=r"log.dat: byte 0: is binary but not"):
+    with pytest.raises(LogFormatError, match=r"log.dat: byte 0: is binary but neither"):
         read_log(path)
 
 

@@ -1,4 +1,5 @@
-"""ECU log readers: MegaLogViewer binary (``.mlg``), TunerStudio text (``.msl``) and CSV.
+"""ECU log readers: MegaLogViewer binary (``.mlg``), TunerStudio text (``.msl``), CSV, and
+ASAM MDF 3 / 4 bench files (``.mf4``, ``.mdf``, ``.dat``).
 
 :func:`read_log` reads any of them into a :class:`RawLog` (values as logged);
 :func:`to_signals` maps the channels to afrid's columns, resamples to a uniform time axis and
@@ -18,16 +19,19 @@ import os
 from pathlib import Path
 
 from ..errors import LogFormatError
-from .base import Channel, Marker, RawLog
+from .base import Channel, Marker, Mend, RawLog
 from .channels import CANDIDATES, OFF_SEGMENT, parse_mapping, resolve_mapping, to_signals
-from .mlg import read_mlg
+from .mdf import MDF_MAGICS, read_mdf
+from .mlg import MAGIC, read_mlg
 from .msl import read_text_log
 
 __all__ = [
     "Channel",
     "Marker",
+    "Mend",
     "RawLog",
     "read_log",
+    "read_mdf",
     "read_mlg",
     "read_text_log",
     "to_signals",
@@ -39,7 +43,7 @@ __all__ = [
 
 
 def read_log(path: str | os.PathLike) -> RawLog:
-    """Read an ECU log, telling the format from its first bytes (not its extension).
+    """Read an ECU log or an MDF file, telling the format from its first bytes (not its name).
 
     Raises
     ------
@@ -52,18 +56,18 @@ def read_log(path: str | os.PathLike) -> RawLog:
     if p.is_dir():
         raise LogFormatError(f"{p}: is a directory, expected a log file")
     try:
-        data = p.read_bytes()
+        with open(p, "rb") as f:
+            head = f.read(4096)
     except OSError as exc:
         raise LogFormatError(f"{p}: cannot be read ({exc.strerror or exc})") from exc
-    if data[:5] == b"MLVLG" or p.suffix.lower() == ".mlg":
-        return read_mlg(data=data, name=p.name)
-    if b"\x00" in data[:4096]:
+    if head[:5] == MAGIC[:5] or p.suffix.lower() == ".mlg":
+        return read_mlg(p)
+    if head[:8] in MDF_MAGICS:
+        return read_mdf(p)
+    if b"\x00" in head:
         raise LogFormatError(
-            f"{p.name}: byte 0: is binary but not a MegaLogViewer log (magic 'MLVLG'), got "
-            f"{data[:6]!r}; afrid reads .mlg, .msl and .csv logs"
+            f"{p.name}: byte 0: is binary but neither a MegaLogViewer log (magic 'MLVLG') "
+            f"nor ASAM MDF (magic 'MDF'), got {head[:6]!r}; afrid reads .mlg, .msl, .csv and "
+            ".mf4 / .mdf files"
         )
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        text = data.decode("latin-1")
-    return read_text_log(text=text, name=p.name)
+    return read_text_log(p)

@@ -149,6 +149,12 @@ class LazyColumns(Mapping):
         self._decode = decode
         self._cache: dict[str, np.ndarray] = {}
 
+    def where(self, record: int) -> str:
+        """``line L`` (text logs) or ``record K``, for messages."""
+        if self.record_lines is not None and 0 <= record < len(self.record_lines):
+            return f"line {int(self.record_lines[record])}"
+        return f"record {record}"
+
     def load(self, names: Iterable[str]) -> None:
         todo = [n for n in dict.fromkeys(names) if n in self._known and n not in self._cache]
         if todo:
@@ -210,6 +216,8 @@ class RawLog:
     missing
         Text logs: per channel with cells that are not a number (empty, ``NaN``, ``Infinity``
         ...), ``(record, line, cell)`` of the first; those values are NaN in ``raw``.
+    record_lines
+        Text logs: the line number of each record, for messages.
     """
 
     source: str
@@ -227,6 +235,7 @@ class RawLog:
     mends: tuple[Mend, ...] = ()
     rates: Mapping[str, float] = field(default_factory=dict)
     missing: Mapping[str, tuple[int, int, str]] = field(default_factory=dict)
+    record_lines: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.channels]
@@ -256,6 +265,12 @@ class RawLog:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+    def where(self, record: int) -> str:
+        """``line L`` (text logs) or ``record K``, for messages."""
+        if self.record_lines is not None and 0 <= record < len(self.record_lines):
+            return f"line {int(self.record_lines[record])}"
+        return f"record {record}"
 
     def load(self, names: Iterable[str]) -> None:
         """Decode several channels in one pass (a no-op for values already in memory)."""

@@ -213,20 +213,35 @@ def _column(log: RawLog, col: str, chan: str, rows: np.ndarray,
             f"with --map {col}=CHANNEL"
         )
     values = values * factor if factor != 1.0 else values
+    _refuse_missing(log, col, chan, rows, values)
     if col == "afr":
         lam = values / afr_stoich
-        _check_range(log, "lambda", chan, lam)
+        _check_range(log, "lambda", chan, lam, rows)
         return lam
     if col == "lambda" and len(values) and np.nanmedian(values) > 5.0:
         raise LogFormatError(
             f"{log.source}: lambda channel {chan!r} must hold lambda (about 1), got a median "
             f"of {np.nanmedian(values):.4g}, an AFR; give --afr-stoich 14.7 --map afr={chan}"
         )
-    _check_range(log, col, chan, values)
+    _check_range(log, col, chan, values, rows)
     return values
 
 
-def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray) -> None:
+def _refuse_missing(log: RawLog, col: str, chan: str, rows: np.ndarray,
+                    values: np.ndarray) -> None:
+    """A mapped column needs a number in every record kept (docs/real-logs.md)."""
+    bad = np.isnan(values)
+    if bad.any():
+        k = int(rows[np.flatnonzero(bad)[0]])
+        raise LogFormatError(
+            f"{log.source}: {log.where(k)}, column {chan!r}: {col} needs a number in every "
+            f"record, got none; fix the cell, delete the record, or map another channel with "
+            f"--map {col}=CHANNEL"
+        )
+
+
+def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray,
+                 rows: np.ndarray) -> None:
     lo, hi = RANGES[col]
     bad = ~np.isfinite(values) | (values < lo) | (values > hi)
     if col == "lambda":
@@ -234,9 +249,9 @@ def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray) -> None:
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise LogFormatError(
-            f"{log.source}: channel {chan!r} ({col}) must lie within {lo:g} to {hi:g} "
+            f"{log.source}: {log.where(int(rows[k]))}: channel {chan!r} ({col}) must lie within {lo:g} to {hi:g} "
             f"{COLUMN_UNITS.get(col, '')}".rstrip()
-            + f", got {values[k]!r} at record {k}; its scale or units are wrong, or it is "
+            + f", got {values[k]!r}; its scale or units are wrong, or it is "
             f"not {col}: map another channel with --map {col}=CHANNEL"
         )
 
@@ -402,10 +417,11 @@ def _log_table(log: RawLog, selection: _Selection, grid: Resampling,
                first_id: int) -> tuple[pd.DataFrame, dict[str, Any], int]:
     """One log's table: mend the time stamps, resample, mark segments, gather metadata."""
     names = list(selection.columns.values()) + selection.kept
+    _refuse_aliasing(log, names, grid.sample_time)
     log.load(names)
     axis = mend_time(log, names=list(selection.columns.values()),
                      sample_time=grid.sample_time, max_gap=grid.max_gap)
-    warn_mends(log.source, axis.mends)
+    warn_mends(log.source, (*log.mends, *axis.mends))
     on_grid = _grid(log, axis, grid)
     data, units = _resampled(log, selection, axis, on_grid)
     segment, segments, next_id = _segments(data, on_grid, grid, first_id)
@@ -413,6 +429,19 @@ def _log_table(log: RawLog, selection: _Selection, grid: Resampling,
     units["segment"] = "-"
     info = _log_info(log, selection, axis, units, segments)
     return pd.DataFrame(data), info, next_id
+
+
+def _refuse_aliasing(log: RawLog, names: Sequence[str], dt: float | None) -> None:
+    """An MDF channel sampled faster than the grid would alias when resampled down."""
+    for chan in names:
+        own = log.rates.get(chan, 0.0)
+        if dt and 0.0 < own < dt * (1.0 - 1e-6):
+            raise LogFormatError(
+                f"{log.source}: channel {chan!r} is sampled every {own:.6g} s, faster than "
+                f"the table's {dt:.6g} s: resampling it down would alias; give --rate "
+                f"{1.0 / own:.6g} (or leave --rate out) and let afrid preprocess filter and "
+                "down-sample"
+            )
 
 
 def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:

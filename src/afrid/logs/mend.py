@@ -137,6 +137,11 @@ def _drop_non_finite(log: RawLog, t: np.ndarray, rows: np.ndarray,
     if not bad.any():
         return rows
     first = int(rows[np.flatnonzero(bad)[0]])
+    if log.record_lines is not None:  # a text log: the cell can be fixed by hand
+        raise LogFormatError(
+            f"{log.source}: {log.where(first)}, column {log.time_channel!r}: the time needs "
+            "a number in every record but the first, got none; fix the cell or delete the line"
+        )
     mends.append(Mend(
         rule="non-finite-time", where=f"record {first}", records=int(bad.sum()),
         how=f"{int(bad.sum())} record(s) with a NaN or infinite time, the first record "

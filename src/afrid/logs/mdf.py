@@ -1,0 +1,192 @@
+"""ASAM MDF measurement files (``.mf4``, ``.mdf``, ``.dat``; versions 3 and 4) via asammdf.
+
+Bench and vehicle measurement systems (ETAS INCA, Vector CANape, dSPACE, HBM ...) record
+each channel group at its own rate, each with its master (time) channel. afrid's
+:class:`~afrid.logs.base.RawLog` has one time axis, so the reader takes the master of the
+fastest group (the most samples per second) as the record times and brings the channels
+of the other groups onto it: linear interpolation for floats, the previous sample for
+integer channels (flags, states), the first and last values held at the ends. Each
+channel's own sample interval is kept in ``RawLog.rates``; :func:`afrid.logs.to_signals`
+refuses a mapped or kept channel sampled faster than the table's grid, since resampling it
+down would alias (give ``--rate`` at least that fast and let ``afrid preprocess`` filter and
+down-sample). Units come from the file (``1/min``, ``rpm``, ``%``, ``ms``, ``us``, ``s``
+...) and are converted by the channel mapping.
+
+Values are decoded per channel on first use (``LazyColumns``), with the file's conversion
+rules applied (physical values: ``scale = 1``, ``transform = 0``).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LogFormatError
+from .base import Channel, LazyColumns, RawLog
+
+__all__ = ["read_mdf", "MDF_MAGICS"]
+
+#: First bytes of an MDF file (finalised, and as a logger leaves it when cut off).
+MDF_MAGICS = (b"MDF     ", b"UnFinMF ")
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Entry:
+    """Where one channel lives in the file: group, index, unit, and whether it is an integer."""
+
+    name: str
+    group: int
+    index: int
+    unit: str
+    integer: bool
+
+
+def read_mdf(path: str | os.PathLike, *, name: str | None = None) -> RawLog:
+    """Read an ASAM MDF 3 or 4 file.
+
+    Parameters
+    ----------
+    path
+        The ``.mf4`` / ``.mdf`` / ``.dat`` file.
+    name
+        Name used in messages (default: the file name).
+
+    Returns
+    -------
+    RawLog
+        ``format="MDF"``, ``version`` 3 or 4; the record times are the master of the fastest
+        channel group (module docstring).
+
+    Raises
+    ------
+    LogFormatError
+        asammdf cannot read the file, it has no numeric channel, or the master channel is
+        not a time in seconds; the message names the file and what to do.
+    """
+    p = Path(path)
+    name = name or p.name
+    mdf = _open(p, name)
+    entries = _entries(mdf, name)
+    times = {g: _master(mdf, g, name) for g in {e.group for e in entries}}
+    ref = max(times, key=lambda g: (_rate(times[g]), len(times[g])))
+    time = times[ref]
+    rates = {e.name: 1.0 / r if (r := _rate(times[e.group])) > 0 else 0.0 for e in entries}
+
+    def decode(names: list[str]) -> dict[str, np.ndarray]:
+        by_name = {e.name: e for e in entries}
+        return {n: _on_axis(mdf, by_name[n], times, ref, name) for n in names}
+
+    version = int(str(mdf.version).split(".")[0])
+    return RawLog(
+        source=name, format="MDF", version=version,
+        header={"info": [f"MDF {mdf.version}"], "groups": len(times)},
+        channels=tuple(Channel(name=e.name, units=e.unit,
+                               type_name="MDF int" if e.integer else "MDF float")
+                       for e in entries),
+        raw=LazyColumns([e.name for e in entries], len(time), decode),
+        time=time, time_source=f"master of channel group {ref}", time_channel=None,
+        rates=rates,
+    )
+
+
+def _open(p: Path, name: str):
+    from asammdf import MDF
+
+    if not p.is_file():
+        raise LogFormatError(f"{p}: no such file; check the path")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # asammdf's own notes on odd blocks
+            return MDF(p)
+    except Exception as exc:  # asammdf raises many kinds; none is ours to show raw
+        raise LogFormatError(
+            f"{name}: byte 0: asammdf cannot read it as ASAM MDF ({type(exc).__name__}: "
+            f"{str(exc)[:120]}); the file is truncated or not MDF: export it again"
+        ) from exc
+
+
+def _unit(channel) -> str:
+    unit = getattr(channel, "unit", "") or ""
+    conversion = getattr(channel, "conversion", None)
+    if not unit and conversion is not None:
+        unit = getattr(conversion, "unit", "") or ""
+    return str(unit).strip()
+
+
+def _entries(mdf, name: str) -> list[_Entry]:
+    """Every numeric, non-master channel; a name seen in an earlier group gets `` [g]``."""
+    out: list[_Entry] = []
+    seen: set[str] = set()
+    version = int(str(mdf.version).split(".")[0])
+    for g, group in enumerate(mdf.groups):
+        master = mdf.masters_db.get(g)
+        for i, ch in enumerate(group.channels):
+            if i == master or not ch.name:
+                continue
+            kind = _kind(ch, version)
+            if not kind:
+                continue
+            cname = ch.name if ch.name not in seen else f"{ch.name} [{g}]"
+            seen.add(cname)
+            plain = getattr(ch, "conversion", None) is None
+            out.append(_Entry(name=cname, group=g, index=i, unit=_unit(ch),
+                              integer=kind in "ui" and plain))
+    if not out:
+        raise LogFormatError(f"{name}: has no numeric channel; nothing to import")
+    return out
+
+
+_KINDS = {
+    4: {0: "u", 1: "u", 2: "i", 3: "i", 4: "f", 5: "f"},
+    3: {0: "u", 1: "i", 2: "f", 3: "f", 9: "u", 10: "i", 11: "f", 12: "f", 13: "u", 14: "u",
+        15: "i", 16: "i"},
+}
+
+
+def _kind(channel, version: int) -> str:
+    """``u``, ``i`` or ``f`` for a numeric channel's stored type, else ``""`` (text, bytes)."""
+    return _KINDS[4 if version >= 4 else 3].get(int(getattr(channel, "data_type", -1)), "")
+
+
+def _master(mdf, group: int, name: str) -> np.ndarray:
+    t = np.asarray(mdf.get_master(group), dtype=np.float64)
+    if t.size and not np.all(np.isfinite(t)):
+        raise LogFormatError(
+            f"{name}: channel group {group}: the master channel holds NaN or infinite times; "
+            "the measurement is corrupt"
+        )
+    return t
+
+
+def _rate(t: np.ndarray) -> float:
+    """Samples per second of a master channel (0 for fewer than two samples)."""
+    if len(t) < 2 or t[-1] <= t[0]:
+        return 0.0
+    return (len(t) - 1) / float(t[-1] - t[0])
+
+
+def _on_axis(mdf, e: _Entry, times: dict[int, np.ndarray], ref: int, name: str) -> np.ndarray:
+    """One channel's physical values at the record times of the reference group."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        signal = mdf.get(group=e.group, index=e.index)
+    values = np.asarray(signal.samples)
+    if values.dtype.kind not in "iufb":
+        raise LogFormatError(
+            f"{name}: channel {e.name!r} (group {e.group}) holds {values.dtype} values, not "
+            "numbers; leave it out of --map and --keep"
+        )
+    values = values.astype(np.float64)
+    if e.group == ref:
+        return values
+    own, target = times[e.group], times[ref]
+    if not len(own):
+        return np.full(len(target), np.nan)
+    if e.integer:
+        k = np.clip(np.searchsorted(own, target, side="right") - 1, 0, len(own) - 1)
+        return values[k]
+    return np.interp(target, own, values)
