@@ -115,7 +115,7 @@ def _drop_stale_first(log: RawLog, t: np.ndarray, rows: np.ndarray, names: Seque
         return rows
     values = [log.physical(n)[0] for n in names if n in log.names]
     if not np.isfinite(t[0]):
-        why = f"time {t[0]!r}"
+        why = f"time {float(t[0])}"
     elif np.isfinite(t[1]) and t[0] > t[1]:
         why = f"time {t[0]:.6g} s, later than the {t[1]:.6g} s of the next record"
     elif not np.all(np.isfinite(values)):
