@@ -128,7 +128,7 @@ def main(path: Path = LOG) -> None:
         warnings.simplefilter("ignore")
         table = to_signals([read_mlg(path)], keep="MAP,Gego")
     f = table.frame
-    dt = table.meta["sample_time"]
+    dt = table.meta["time_step"]
     running = f["segment"] >= 0
     print(f"{path.name}: {len(f)} samples at {1 / dt:.2f} Hz, "
           f"{running.sum() * dt:.0f} s with the engine running in {f['segment'].max() + 1} "

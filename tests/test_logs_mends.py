@@ -174,5 +174,5 @@ def test_v2_with_record_length_1_is_a_clean_error():
 
 def test_rate_options_are_validated():
     log = read_mlg(DATA / "short.mlg")
-    with pytest.raises(DataError, match=r"min_rpm must be a number >= 0, got nan"):
+    with pytest.raises(DataError, match=r"min_rpm must be >= 0, got nan"):
         to_signals([log], min_rpm=float("nan"))

@@ -144,7 +144,7 @@ def test_tunerstudio_33_log_with_flags_missing_cells_and_a_startup_record():
     with pytest.warns(UserWarning, match=r"ts33.msl: line 6: 4 record\(s\) have cells"):
         table = to_signals([log], keep="Knock Retard,Engine Prot. RPM", min_segment=0.5)
     meta = table.meta
-    assert meta["sample_time"] == 0.066
+    assert meta["time_step"] == 0.066
     assert [s["reason"] for s in meta["segments"]][:2] == ["engine-off", "gap"]
     assert [c["type"] for c in meta["channels"] if c["name"] == "Engine Prot. RPM"] == ["flag"]
     running = table.frame[table.frame["segment"] >= 0]
@@ -235,7 +235,7 @@ def test_the_mlg_and_its_csv_export_give_the_same_grid_and_values():
     binary = read_mlg(DATA / "markers.mlg")
     text = read_text_log(text=_csv(";", ","), name="markers.csv")
     a, b = to_signals([binary]), to_signals([text])
-    assert a.meta["sample_time"] == b.meta["sample_time"] == 0.032
+    assert a.meta["time_step"] == b.meta["time_step"] == 0.032
     assert len(a.frame) == len(b.frame)
     np.testing.assert_array_equal(a.frame["time"], b.frame["time"])
     np.testing.assert_array_equal(a.frame["segment"], b.frame["segment"])

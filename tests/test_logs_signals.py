@@ -43,13 +43,13 @@ def test_linear_signals_are_resampled_exactly_and_gaps_are_not_bridged():
     assert reasons == ["running", "gap", "running"]
     gap = table.meta["segments"][1]
     assert gap["end"] - gap["start"] == pytest.approx(2.0 - 0.1, abs=0.1)
-    assert table.meta["rate"] == 20.0 and table.meta["sample_time"] == 0.05
+    assert table.meta["rate"] == 20.0 and table.meta["time_step"] == 0.05
 
 
 def test_default_rate_is_the_median_interval():
     t = np.cumsum(np.r_[0, np.full(99, 0.069)])
     table = to_signals([_log(t, RPM=np.full(100, 900.0), Lambda=np.ones(100))])
-    assert table.meta["sample_time"] == 0.069
+    assert table.meta["time_step"] == 0.069
     assert len(table.frame) == 100
 
 
@@ -139,7 +139,7 @@ def test_long_drive_table(long_table):
     f, meta = long_table.frame, long_table.meta
     assert list(f.columns) == ["time", "ne", "tr", "fp", "lambda", "MAP", "Gego", "CLT",
                                "segment"]
-    assert meta["sample_time"] == 0.069
+    assert meta["time_step"] == 0.069
     dt = np.diff(f["time"].to_numpy())
     np.testing.assert_allclose(dt, 0.069, rtol=1e-9)
     assert f["time"].iloc[-1] == pytest.approx(3130.06, abs=0.07)

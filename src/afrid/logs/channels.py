@@ -28,6 +28,7 @@ import pandas as pd
 
 from ..errors import DataError, LogFormatError
 from ..files import Table
+from ..validators import non_negative, positive
 from .base import RawLog
 from .mend import Axis, mend_time, warn_mends
 
@@ -382,7 +383,9 @@ def to_signals(
     dt = grid.sample_time
     meta: dict[str, Any] = {
         "rate": 1.0 / dt if dt else None,
-        "sample_time": dt,
+        # not "sample_time": in afrid's signal files that is the model's sample time, which
+        # afrid preprocess reads (a synth log: rate 1000, sample_time 0.1)
+        "time_step": dt,
         "max_gap": grid.max_gap,
         "min_rpm": min_rpm,
         "min_segment": min_segment,
@@ -399,12 +402,10 @@ def _resampling(logs: Sequence[RawLog], *, rate, max_gap, min_rpm, min_segment,
                 afr_stoich) -> Resampling:
     """The options, checked, and the sample time (from ``rate`` or the first usable log)."""
     for name, value in (("rate", rate), ("max_gap", max_gap), ("afr_stoich", afr_stoich)):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise DataError(f"{name} must be a positive number, got {value!r}")
-    if not (np.isfinite(min_rpm) and min_rpm >= 0):
-        raise DataError(f"min_rpm must be a number >= 0, got {min_rpm!r}")
-    if not (np.isfinite(min_segment) and min_segment >= 0):
-        raise DataError(f"min_segment must be a number >= 0, got {min_segment!r}")
+        if value is not None:
+            positive(value, name)
+    min_rpm = non_negative(min_rpm, "min_rpm")
+    min_segment = non_negative(min_segment, "min_segment")
     if rate is not None:
         dt: float | None = 1.0 / rate
     else:

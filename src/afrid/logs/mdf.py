@@ -103,10 +103,26 @@ def _open(p: Path, name: str):
             warnings.simplefilter("ignore")  # asammdf's own notes on odd blocks
             return MDF(p)
     except Exception as exc:  # asammdf raises many kinds; none is ours to show raw
-        raise LogFormatError(
-            f"{name}: byte 0: asammdf cannot read it as ASAM MDF ({type(exc).__name__}: "
-            f"{str(exc)[:120]}); the file is truncated or not MDF: export it again"
-        ) from exc
+        detail = f"{type(exc).__name__}: {str(exc)[:120]}"
+    _collect_quietly()
+    raise LogFormatError(
+        f"{name}: byte 0: asammdf cannot read it as ASAM MDF ({detail}); the file is "
+        "truncated or not MDF: export it again"
+    )
+
+
+def _collect_quietly() -> None:
+    """Collect the half-built reader a failed open leaves, whose destructor would complain
+    about the file it never opened."""
+    import gc
+    import sys
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def _unit(channel) -> str:
