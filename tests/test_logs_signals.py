@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afrid.errors import DataError, LogFormatError
+from afrid.errors import LogFormatError
 from afrid.logs import OFF_SEGMENT, Channel, RawLog, parse_mapping, read_mlg, to_signals
 
 DATA = Path(__file__).parent / "data" / "mlg"

@@ -74,6 +74,9 @@ _UNITS: dict[str, dict[str, float]] = {
     "maf": {"": 1.0, "g/s": 1.0, "kg/h": 1.0 / 3.6},
 }
 _MAX_SAMPLES = 5e7  # 58 days at 10 Hz: beyond that the time channel is corrupt
+#: Grid rows allowed per record (and a floor): bounds the memory a corrupt clock can ask for
+#: before any of it is allocated; a real log's logger stops stay far below (long.mlg: 1.6).
+_ROWS_PER_RECORD, _ROWS_FLOOR = 100, 1_000_000
 _RUNNING, _GAP, _OFF, _SHORT = 0, 1, 2, 3
 _REASONS = {_RUNNING: "running", _GAP: "gap", _OFF: "engine-off", _SHORT: "short"}
 
@@ -249,10 +252,11 @@ def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray,
         bad &= values != 0.0
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
+        unit = f" {COLUMN_UNITS[col]}" if COLUMN_UNITS.get(col, "-") != "-" else ""
         raise LogFormatError(
-            f"{log.source}: {log.where(int(rows[k]))}: channel {chan!r} ({col}) must lie within {lo:g} to {hi:g} "
-            f"{COLUMN_UNITS.get(col, '')}".rstrip()
-            + f", got {values[k]!r}; its scale or units are wrong, or it is "
+            f"{log.source}: {log.where(int(rows[k]))}: channel {chan!r} ({col}) must lie "
+            f"within {lo:g} to {hi:g}{unit}, got {float(values[k])!r}; its scale or units "
+            f"are wrong, or it is "
             f"not {col}: map another channel with --map {col}=CHANNEL"
         )
 
@@ -455,11 +459,11 @@ def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
         return _Grid(time=zeros, left=np.zeros(n, dtype=np.int64), weight=zeros,
                      in_gap=np.zeros(n, dtype=bool))
     span_n = (t[-1] - t[0]) / dt
-    if span_n > _MAX_SAMPLES:
+    if span_n > min(_MAX_SAMPLES, _ROWS_FLOOR + _ROWS_PER_RECORD * len(t)):
         raise DataError(
             f"{log.source}: the time axis spans {t[-1] - t[0]:.6g} s, {span_n:.3g} samples "
-            f"at {1 / dt:.6g} Hz (limit {_MAX_SAMPLES:.0e}); check the time channel or "
-            "give a lower --rate"
+            f"at {1 / dt:.6g} Hz for {len(t)} records (limit {_ROWS_FLOOR:.0e} + "
+            f"{_ROWS_PER_RECORD} per record); check the time channel or give a lower --rate"
         )
     n = int(np.floor(span_n + 1e-9)) + 1
     at = t[0] + dt * np.arange(n)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import warnings
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,13 +82,15 @@ def read_mdf(path: str | os.PathLike, *, name: str | None = None) -> RawLog:
         return {n: _on_axis(mdf, by_name[n], times, ref, name) for n in names}
 
     version = int(str(mdf.version).split(".")[0])
+    columns = LazyColumns([e.name for e in entries], len(time), decode)
+    weakref.finalize(columns, mdf.close)  # the file stays open while values may be decoded
     return RawLog(
         source=name, format="MDF", version=version,
         header={"info": [f"MDF {mdf.version}"], "groups": len(times)},
         channels=tuple(Channel(name=e.name, units=e.unit,
                                type_name="MDF int" if e.integer else "MDF float")
                        for e in entries),
-        raw=LazyColumns([e.name for e in entries], len(time), decode),
+        raw=columns,
         time=time, time_source=f"master of channel group {ref}", time_channel=None,
         rates=rates,
     )
@@ -123,6 +126,21 @@ def _collect_quietly() -> None:
         gc.collect()
     finally:
         sys.unraisablehook = hook
+
+
+def _guarded(read, name: str, what: str):
+    """Run an asammdf read; its failures on a corrupt data block become a LogFormatError."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return read()
+    except LogFormatError:
+        raise
+    except Exception as exc:  # asammdf raises many kinds on corrupt blocks
+        raise LogFormatError(
+            f"{name}: {what}: asammdf cannot decode it ({type(exc).__name__}: "
+            f"{str(exc)[:120]}); the file is corrupt: export it again"
+        ) from None
 
 
 def _unit(channel) -> str:
@@ -169,7 +187,8 @@ def _kind(channel, version: int) -> str:
 
 
 def _master(mdf, group: int, name: str) -> np.ndarray:
-    t = np.asarray(mdf.get_master(group), dtype=np.float64)
+    t = np.asarray(_guarded(lambda: mdf.get_master(group), name, f"channel group {group}"),
+                   dtype=np.float64)
     if t.size and not np.all(np.isfinite(t)):
         raise LogFormatError(
             f"{name}: channel group {group}: the master channel holds NaN or infinite times; "
@@ -187,9 +206,8 @@ def _rate(t: np.ndarray) -> float:
 
 def _on_axis(mdf, e: _Entry, times: dict[int, np.ndarray], ref: int, name: str) -> np.ndarray:
     """One channel's physical values at the record times of the reference group."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        signal = mdf.get(group=e.group, index=e.index)
+    signal = _guarded(lambda: mdf.get(group=e.group, index=e.index), name,
+                      f"channel {e.name!r} (group {e.group})")
     values = np.asarray(signal.samples)
     if values.dtype.kind not in "iufb":
         raise LogFormatError(

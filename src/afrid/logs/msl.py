@@ -22,6 +22,7 @@ The values are already physical: every channel gets ``scale = 1``, ``transform =
 
 from __future__ import annotations
 
+import csv
 import io
 import os
 import re
@@ -197,16 +198,17 @@ def _values(rows: list[str], line_no: list[int], names: list[str], sep: str, dec
     """Every column as float64, the first missing cell per column, the flag columns."""
     if not rows:
         return {n: np.zeros(0) for n in names}, {}, set()
+    # quotes are stripped per cell below, not parsed: a stray '"' must not swallow lines
     cells = pd.read_csv(
         io.StringIO("\n".join(rows)), sep=sep, header=None, names=list(range(len(names))),
-        dtype=str, keep_default_na=False, na_filter=False, quotechar='"', engine="c",
-        skipinitialspace=True,
+        dtype=str, keep_default_na=False, na_filter=False, quoting=csv.QUOTE_NONE,
+        engine="c", skipinitialspace=True,
     )
     values: dict[str, np.ndarray] = {}
     missing: dict[str, tuple[int, int, str]] = {}
     flags: set[str] = set()
     for j, cname in enumerate(names):
-        text = cells[j].str.strip()
+        text = cells[j].str.strip().str.strip('"').str.strip()
         if decimal == ",":
             text = text.str.replace(",", ".", regex=False)
         number = pd.to_numeric(text, errors="coerce").to_numpy(dtype=np.float64)
