@@ -160,6 +160,10 @@ class LazyColumns(Mapping):
         if todo:
             self._cache.update(self._decode(todo))
 
+    def put(self, values: Mapping[str, np.ndarray]) -> None:
+        """Values already decoded (with another column, in the same pass)."""
+        self._cache.update({k: v for k, v in values.items() if k in self._known})
+
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in self._known:
             raise KeyError(name)

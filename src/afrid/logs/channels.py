@@ -433,7 +433,7 @@ def _log_table(log: RawLog, selection: _Selection, grid: Resampling,
     data["segment"] = segment
     units["segment"] = "-"
     info = _log_info(log, selection, axis, units, segments)
-    return pd.DataFrame(data), info, next_id
+    return pd.DataFrame(data, copy=False), info, next_id
 
 
 def _refuse_aliasing(log: RawLog, names: Sequence[str], dt: float | None) -> None:

@@ -190,7 +190,9 @@ def read_mlg(path: str | os.PathLike | None = None, *, data: bytes | None = None
                                                                            strict=True))
     decode = _decoder(buf, runs, keep, head.stride, slots, n_records)
     columns = LazyColumns([c.name for c in channels], n_records, decode)
-    ticks = decode([_TICK_SLOT])[_TICK_SLOT].astype(np.uint16)
+    first = decode([_TICK_SLOT] + (["Time"] if "Time" in slots else []))  # one pass for both
+    ticks = first.pop(_TICK_SLOT).astype(np.uint16)
+    columns.put(first)
     time, time_source, time_name, resolution = _time_axis(columns, channels, ticks)
     starts = np.concatenate([
         (at + head.stride * np.arange(k))[m if m is not None else slice(None)]
