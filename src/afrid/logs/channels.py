@@ -112,6 +112,7 @@ class _Grid:
     left: np.ndarray
     weight: np.ndarray
     in_gap: np.ndarray
+    aligned: bool = False  # every record on a grid point (a bench log): values taken as they are
 
     @property
     def n(self) -> int:
@@ -204,10 +205,11 @@ def resolve_mapping(
     return mapping
 
 
-def _column(log: RawLog, col: str, chan: str, rows: np.ndarray,
+def _column(log: RawLog, col: str, chan: str, axis: Axis,
             afr_stoich: float | None) -> np.ndarray:
     """A mapped column in afrid's units, on the mended records, its range checked."""
-    values = log.physical(chan)[rows]
+    rows = axis.rows
+    values = axis.take(log.physical(chan))
     units = log.channel(chan).units.strip()
     factor = _UNITS[col].get(units.lower(), _UNITS[col].get(units))
     if factor is None:
@@ -467,6 +469,10 @@ def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
         )
     n = int(np.floor(span_n + 1e-9)) + 1
     at = t[0] + dt * np.arange(n)
+    if n == len(t) and not len(axis.breaks) and np.max(np.abs(t - at)) <= 1e-6 * dt:
+        # a uniform log (bench, MDF) on its own grid: no search, no blending, exact values
+        return _Grid(time=dt * np.arange(n), left=np.arange(n), weight=np.zeros(n),
+                     in_gap=np.zeros(n, dtype=bool), aligned=True)
     left = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 2)
     span = t[left + 1] - t[left]
     w = np.clip((at - t[left]) / span, 0.0, 1.0)
@@ -496,11 +502,15 @@ def _resampled(log: RawLog, selection: _Selection, axis: Axis,
     hold_at = np.where(g.weight >= 1.0, nxt, g.left)
 
     def linear(v: np.ndarray) -> np.ndarray:
+        if g.aligned:
+            return np.array(v, dtype=np.float64)
         out = v[g.left] + g.weight * (v[nxt] - v[g.left]) if len(v) else v[:0]
         out[g.in_gap] = np.nan
         return out
 
     def hold(v: np.ndarray) -> np.ndarray:
+        if g.aligned:
+            return np.array(v, dtype=np.float64)
         out = v[hold_at].astype(np.float64) if len(v) else v[:0]
         out[g.in_gap] = np.nan
         return out
@@ -510,13 +520,13 @@ def _resampled(log: RawLog, selection: _Selection, axis: Axis,
     for col in ("ne", "tr", "fp", "afr", "lambda", "maf"):
         if col in selection.columns:
             name = "lambda" if col == "afr" else col
-            values = _column(log, col, selection.columns[col], axis.rows, selection.afr_stoich)
+            values = _column(log, col, selection.columns[col], axis, selection.afr_stoich)
             data[name] = linear(values)
             units[name] = COLUMN_UNITS[name]
     for chan in selection.kept:
         c = log.channel(chan)
         name = chan if chan not in data and chan not in ("segment", "log") else f"{chan} (log)"
-        values = log.physical(chan)[axis.rows]
+        values = axis.take(log.physical(chan))
         data[name] = hold(values) if c.is_bitfield else linear(values)
         units[name] = c.units
     return data, units

@@ -77,9 +77,15 @@ def read_mdf(path: str | os.PathLike, *, name: str | None = None) -> RawLog:
     time = times[ref]
     rates = {e.name: 1.0 / r if (r := _rate(times[e.group])) > 0 else 0.0 for e in entries}
 
+    by_name = {e.name: e for e in entries}
+
     def decode(names: list[str]) -> dict[str, np.ndarray]:
-        by_name = {e.name: e for e in entries}
-        return {n: _on_axis(mdf, by_name[n], times, ref, name) for n in names}
+        chosen = [by_name[n] for n in names]
+        # one select reads each group's data block once for all its channels
+        signals = _guarded(lambda: mdf.select([(None, e.group, e.index) for e in chosen]),
+                           name, f"{len(chosen)} channel(s)")
+        return {e.name: _on_axis(e, s, times, ref, name)
+                for e, s in zip(chosen, signals, strict=True)}
 
     version = int(str(mdf.version).split(".")[0])
     columns = LazyColumns([e.name for e in entries], len(time), decode)
@@ -204,17 +210,16 @@ def _rate(t: np.ndarray) -> float:
     return (len(t) - 1) / float(t[-1] - t[0])
 
 
-def _on_axis(mdf, e: _Entry, times: dict[int, np.ndarray], ref: int, name: str) -> np.ndarray:
+def _on_axis(e: _Entry, signal, times: dict[int, np.ndarray], ref: int,
+             name: str) -> np.ndarray:
     """One channel's physical values at the record times of the reference group."""
-    signal = _guarded(lambda: mdf.get(group=e.group, index=e.index), name,
-                      f"channel {e.name!r} (group {e.group})")
     values = np.asarray(signal.samples)
     if values.dtype.kind not in "iufb":
         raise LogFormatError(
             f"{name}: channel {e.name!r} (group {e.group}) holds {values.dtype} values, not "
             "numbers; leave it out of --map and --keep"
         )
-    values = values.astype(np.float64)
+    values = values.astype(np.float64, copy=False)
     if e.group == ref:
         return values
     own, target = times[e.group], times[ref]

@@ -53,6 +53,10 @@ class Axis:
     breaks: np.ndarray
     mends: tuple[Mend, ...]
 
+    def take(self, values: np.ndarray) -> np.ndarray:
+        """A channel's values on the records kept (no copy when all are)."""
+        return values if len(self.rows) == len(values) else values[self.rows]
+
     @property
     def start_offset(self) -> float:
         """The log time of table time 0 (the first record kept)."""
