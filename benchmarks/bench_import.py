@@ -35,13 +35,41 @@ LONG = ROOT / "tests" / "data" / "mlg" / "long.mlg"
 V2 = ROOT / "tests" / "data" / "mlg" / "v2.mlg"
 
 
-def _median(fn, repeat: int) -> float:
-    runs = []
+class Timing(float):
+    """A median wall time [s] that also carries the median CPU time of the same runs (this
+    process and its children, every thread): on a shared machine the wall time moves with the
+    others' load, the CPU time much less."""
+
+    cpu: float
+
+    def __new__(cls, wall: float, cpu: float) -> Timing:
+        out = super().__new__(cls, wall)
+        out.cpu = cpu
+        return out
+
+    def ms(self) -> str:
+        return f"{self * 1e3:.1f} ms (CPU {self.cpu * 1e3:.1f} ms)"
+
+    def s(self) -> str:
+        return f"{self:.2f} s (CPU {self.cpu:.2f} s)"
+
+
+def _cpu() -> float:
+    import resource
+
+    own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                 resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _median(fn, repeat: int) -> Timing:
+    walls, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         fn()
-        runs.append(time.perf_counter() - t0)
-    return statistics.median(runs)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(_cpu() - c0)
+    return Timing(statistics.median(walls), statistics.median(cpus))
 
 
 def _full(path: Path, out: Path, keep: str) -> None:
@@ -66,8 +94,8 @@ def bench_long(repeat: int, tmp: Path) -> None:
            "--keep", "MAP,Gego,CLT", "-o", str(out)]
     cli = _median(lambda: subprocess.run(cmd, check=True, capture_output=True), repeat)
     print(f"long.mlg ({LONG.stat().st_size / 1e6:.2f} MB, 27616 records, 67 channels): "
-          f"decode {decode * 1e3:.1f} ms, full import {whole * 1e3:.1f} ms, "
-          f"afrid import (fresh process) {cli * 1e3:.0f} ms")
+          f"decode {decode.ms()}, full import {whole.ms()}, afrid import (fresh process) "
+          f"{cli.ms()}")
 
 
 def build_speeduino_15k(path: Path, n: int = 15_000, step: float = 0.066) -> None:
@@ -94,9 +122,8 @@ def bench_15k(repeat: int, tmp: Path) -> None:
     whole = _median(lambda: _full(path, out, "MAP,CLT,IAT"), repeat)
     every = _median(lambda: _full(path, out, "all"), repeat)
     print(f"15k x 75 .mlg ({path.stat().st_size / 1e6:.2f} MB, 15 Hz): decode "
-          f"{decode * 1e3:.1f} ms, full import (--keep 3) {whole * 1e3:.1f} ms, "
-          f"(--keep all) {every * 1e3:.1f} ms; target 300 ms: "
-          f"{'met' if max(whole, every) <= 0.3 else 'MISSED'}")
+          f"{decode.ms()}, full import (--keep 3) {whole.ms()}, (--keep all) {every.ms()}; "
+          f"target 300 ms: {'met' if max(whole, every) <= 0.3 else 'MISSED'}")
 
 
 def build_big_mlg(path: Path, size_mb: float, n_fields: int = 1100) -> tuple[int, int]:
@@ -167,7 +194,7 @@ def _peak(path: Path, keep: str, out: Path) -> tuple[float, float, float, int, f
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", _PEAK, str(path), keep, str(out)],
                           check=True, capture_output=True, text=True)
-    seconds = time.perf_counter() - t0
+    seconds = time.perf_counter() - t0  # one run: the memory is the figure here
     base, peak, kept, rows = (float(x) for x in done.stdout.split())
     return base, peak, kept, int(rows), seconds
 
@@ -226,8 +253,8 @@ def bench_mdf(repeat: int, tmp: Path, seconds: float = 3600.0) -> None:
         write_table(table.frame, out, kind="signals", meta=table.meta)
 
     whole = _median(run, repeat)
-    print(f"1 h x 1 kHz x 10 channels .mf4 ({path.stat().st_size / 1e6:.0f} MB): import "
-          f"(read, map, resample, Parquet) {whole:.2f} s; target 5 s: "
+    print(f"{seconds / 3600:g} h x 1 kHz x 10 channels .mf4 ({path.stat().st_size / 1e6:.0f} "
+          f"MB): import (read, map, resample, Parquet) {whole.s()}; target 5 s: "
           f"{'met' if whole <= 5.0 else 'MISSED'}")
 
 
@@ -241,7 +268,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.big_mb, args.all_mb, args.repeat = 64.0, 16.0, 3
-    print(f"(medians of {args.repeat} runs)")
+    import os
+
+    print(f"(medians of {args.repeat} runs; load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
         bench_long(args.repeat, tmp)
