@@ -109,3 +109,33 @@ def test_bad_usage_exits_2(tmp_path):
 def test_help_has_an_example():
     result = _run("--help")
     assert result.exit_code == 0 and "afrid import drive.mlg" in result.output
+
+
+def test_a_mended_log_is_imported_with_one_warning_per_mend(tmp_path):
+    # short.mlg with its first record stamped 180.214 s (left over from the last session)
+    import struct
+
+    data = bytearray((DATA / "short.mlg").read_bytes())
+    at = 0x0FB3
+    data[at + 4:at + 8] = struct.pack(">f", 180.214)
+    data[at + 152] = sum(data[at + 4:at + 152]) % 256
+    log = tmp_path / "stale.mlg"
+    log.write_bytes(bytes(data))
+    out = tmp_path / "stale.parquet"
+    result = _run(log, "-o", out)
+    assert result.exit_code == 0, result.output
+    warned = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert warned == [f"warning: stale.mlg: record 0: the first record (time "
+                      f"{np.float32(180.214).item():.6g} s, later than the 0.001 s of the next "
+                      "record) is left over from the logger's previous session; dropped"]
+    meta = read_table(out).meta
+    assert [(m["rule"], m["where"], m["records"]) for m in meta["mends"]] == [
+        ("stale-first-record", "record 0", 1)]
+
+
+@pytest.mark.parametrize("option", ["--min-rpm", "--rate", "--max-gap", "--min-segment"])
+def test_non_finite_options_are_bad_usage_naming_the_option(tmp_path, option):
+    result = _run(DATA / "short.mlg", option, "nan", "-o", tmp_path / "x.parquet")
+    assert result.exit_code == 2
+    assert option in result.stderr and "must be a finite number" in result.stderr
+    assert not (tmp_path / "x.parquet").exists()

@@ -8,9 +8,11 @@ marks gaps and engine-off stretches in a ``segment`` column. See ``docs/real-log
 Examples
 --------
 >>> from afrid.logs import read_log, to_signals
->>> table = to_signals([read_log("tests/data/mlg/long.mlg")], keep="MAP,Gego")
+>>> table = to_signals([read_log("tests/data/mlg/short.mlg")], keep="MAP,Gego")
 >>> table.frame.columns.tolist()
 ['time', 'ne', 'tr', 'fp', 'lambda', 'MAP', 'Gego', 'segment']
+>>> table.meta["time_step"], table.meta["mends"]
+(0.033, [])
 """
 
 from __future__ import annotations
