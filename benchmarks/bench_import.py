@@ -241,7 +241,7 @@ def bench_mdf(repeat: int, tmp: Path, seconds: float = 3600.0) -> None:
     mapping = {"ne": "nmot_w", "tr": "wdkba", "fp": "ti", "lambda": "lamsoni_w",
                "maf": "mshfm_w"}
 
-    def run() -> None:
+    def run(keep) -> None:
         import warnings
 
         from afrid.files import write_table
@@ -249,13 +249,15 @@ def bench_mdf(repeat: int, tmp: Path, seconds: float = 3600.0) -> None:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            table = to_signals([read_log(path)], mapping=mapping, keep="all")
+            table = to_signals([read_log(path)], mapping=mapping, keep=keep)
         write_table(table.frame, out, kind="signals", meta=table.meta)
 
-    whole = _median(run, repeat)
+    every = _median(lambda: run("all"), repeat)
+    mapped = _median(lambda: run(()), repeat)
     print(f"{seconds / 3600:g} h x 1 kHz x 10 channels .mf4 ({path.stat().st_size / 1e6:.0f} "
-          f"MB): import (read, map, resample, Parquet) {whole.s()}; target 5 s: "
-          f"{'met' if whole <= 5.0 else 'MISSED'}")
+          f"MB): import (read, map, resample, Parquet) --keep all {every.s()}, the 5 mapped "
+          f"columns only {mapped.s()}; target 5 s: "
+          f"{'met' if max(every, mapped) <= 5.0 else 'MISSED'}")
 
 
 def main() -> None:
