@@ -42,7 +42,7 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 #: Peak memory allowed for decoding an input of n bytes: a multiple of n and a floor for
-#: the grid of a short log (1e6 rows of a few float64 columns).
+#: the grid of a short log (up to 1e5 rows of its float64 columns).
 MEMORY_PER_BYTE, MEMORY_FLOOR = 200, 96 << 20
 COUNTS: collections.Counter = collections.Counter()
 
@@ -54,7 +54,7 @@ def _import(read) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             log, size = read()
-            table = to_signals([log], min_segment=0.0)
+            table = to_signals([log], keep="all", min_segment=0.0)
         frame = table.frame
         usable = frame["segment"].to_numpy() >= 0
         for col in ("ne", "tr", "fp", "lambda"):

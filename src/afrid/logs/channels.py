@@ -76,7 +76,7 @@ _UNITS: dict[str, dict[str, float]] = {
 _MAX_SAMPLES = 5e7  # 58 days at 10 Hz: beyond that the time channel is corrupt
 #: Grid rows allowed per record (and a floor): bounds the memory a corrupt clock can ask for
 #: before any of it is allocated; a real log's logger stops stay far below (long.mlg: 1.6).
-_ROWS_PER_RECORD, _ROWS_FLOOR = 100, 1_000_000
+_ROWS_PER_RECORD, _ROWS_FLOOR = 100, 100_000
 _RUNNING, _GAP, _OFF, _SHORT = 0, 1, 2, 3
 _REASONS = {_RUNNING: "running", _GAP: "gap", _OFF: "engine-off", _SHORT: "short"}
 
