@@ -19,6 +19,7 @@ means nothing. The time stamps real loggers write are mended first (:mod:`afrid.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -483,8 +484,6 @@ def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
 
 
 def _warn_few(log: RawLog, n: int) -> None:
-    import warnings
-
     warnings.warn(
         f"{log.source}: has {n} record(s) (the logger stopped before logging "
         "began?); its table is empty" if n == 0 else
