@@ -18,6 +18,8 @@ rules applied (physical values: ``scale = 1``, ``transform = 0``).
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import warnings
 import weakref
@@ -108,8 +110,7 @@ def _open(p: Path, name: str):
     if not p.is_file():
         raise LogFormatError(f"{p}: no such file; check the path")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # asammdf's own notes on odd blocks
+        with _quiet():
             return MDF(p)
     except Exception as exc:  # asammdf raises many kinds; none is ours to show raw
         detail = f"{type(exc).__name__}: {str(exc)[:120]}"
@@ -118,6 +119,20 @@ def _open(p: Path, name: str):
         f"{name}: byte 0: asammdf cannot read it as ASAM MDF ({detail}); the file is "
         "truncated or not MDF: export it again"
     )
+
+
+@contextlib.contextmanager
+def _quiet():
+    """asammdf's own warnings and log lines on odd blocks: afrid reports in its own words."""
+    log = logging.getLogger("asammdf")
+    level = log.level
+    log.setLevel(logging.CRITICAL + 1)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        log.setLevel(level)
 
 
 def _collect_quietly() -> None:
@@ -137,8 +152,7 @@ def _collect_quietly() -> None:
 def _guarded(read, name: str, what: str):
     """Run an asammdf read; its failures on a corrupt data block become a LogFormatError."""
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with _quiet():
             return read()
     except LogFormatError:
         raise
