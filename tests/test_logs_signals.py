@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afrid.errors import DataError, LogFormatError
+from afrid.errors import LogFormatError
 from afrid.logs import OFF_SEGMENT, Channel, RawLog, parse_mapping, read_mlg, to_signals
 
 DATA = Path(__file__).parent / "data" / "mlg"
@@ -43,13 +43,13 @@ def test_linear_signals_are_resampled_exactly_and_gaps_are_not_bridged():
     assert reasons == ["running", "gap", "running"]
     gap = table.meta["segments"][1]
     assert gap["end"] - gap["start"] == pytest.approx(2.0 - 0.1, abs=0.1)
-    assert table.meta["rate"] == 20.0 and table.meta["sample_time"] == 0.05
+    assert table.meta["rate"] == 20.0 and table.meta["time_step"] == 0.05
 
 
 def test_default_rate_is_the_median_interval():
     t = np.cumsum(np.r_[0, np.full(99, 0.069)])
     table = to_signals([_log(t, RPM=np.full(100, 900.0), Lambda=np.ones(100))])
-    assert table.meta["sample_time"] == 0.069
+    assert table.meta["time_step"] == 0.069
     assert len(table.frame) == 100
 
 
@@ -118,10 +118,6 @@ def test_missing_channels_are_refused(channels, kwargs, match):
         to_signals([log], **kwargs)
 
 
-def test_time_running_backwards_is_refused():
-    log = _log([0.0, 0.1, 0.05, 0.2], RPM=np.full(4, 900.0), Lambda=np.ones(4))
-    with pytest.raises(DataError, match=r"time must not decrease, but record 2 is at 0.05 s"):
-        to_signals([log])
 
 
 def test_parse_mapping():
@@ -134,14 +130,16 @@ def test_parse_mapping():
 
 @pytest.fixture(scope="module")
 def long_table():
-    return to_signals([read_mlg(DATA / "long.mlg")], keep="MAP,Gego,CLT")
+    # long.mlg starts with two records at 0 s: the second is re-timed, with a warning
+    with pytest.warns(UserWarning, match=r"long.mlg: record 1: 1 record\(s\) stamped"):
+        return to_signals([read_mlg(DATA / "long.mlg")], keep="MAP,Gego,CLT")
 
 
 def test_long_drive_table(long_table):
     f, meta = long_table.frame, long_table.meta
     assert list(f.columns) == ["time", "ne", "tr", "fp", "lambda", "MAP", "Gego", "CLT",
                                "segment"]
-    assert meta["sample_time"] == 0.069
+    assert meta["time_step"] == 0.069
     dt = np.diff(f["time"].to_numpy())
     np.testing.assert_allclose(dt, 0.069, rtol=1e-9)
     assert f["time"].iloc[-1] == pytest.approx(3130.06, abs=0.07)

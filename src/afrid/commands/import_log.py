@@ -1,4 +1,4 @@
-"""``afrid import``: MegaLogViewer / TunerStudio ECU logs to a signal table."""
+"""``afrid import``: MegaLogViewer / TunerStudio ECU logs and ASAM MDF files to a signal table."""
 
 from __future__ import annotations
 
@@ -69,7 +69,8 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
 @click.option("--afr-stoich", type=Number(0.0, min_open=True), default=None, metavar="AFR",
               help="Compute lambda = AFR / AFR_STOICH from the AFR channel (e.g. 14.7).")
 @click.option("--rate", type=Number(0.0, min_open=True), default=None, metavar="HZ",
-              show_default="1 / the median record interval",
+              show_default="1 / the median record interval, rounded to the log's time "
+                           "resolution (1 ms for TunerStudio)",
               help="Sample rate of the table [Hz].")
 @click.option("--max-gap", type=Number(0.0, min_open=True), default=None, metavar="S",
               show_default="5 samples",
@@ -80,11 +81,14 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
               help="Running stretches shorter than this get no segment number.")
 @handle_errors
 def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
-    """Import MegaLogViewer (.mlg) / TunerStudio (.msl, .csv) ECU logs as a signal table.
+    """Import MegaLogViewer (.mlg) / TunerStudio (.msl, .csv) ECU logs and ASAM MDF bench
+    files (.mf4, .mdf, .dat) as a signal table.
 
     Writes time (uniform, from 0), ne, tr, fp, lambda, the --keep channels and segment:
     the number of each usable stretch, -1 in logger gaps (values NaN there), with the engine
     off and in stretches shorter than --min-segment. The log's header, the channel mapping,
-    units, markers and segments go into the file's metadata. Progress goes to stderr.
+    units, markers, segments and the mends of its time stamps (a stale first record, a
+    clock reset, repeated stamps: one warning each) go into the file's metadata. Progress
+    goes to stderr.
     """
     _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment)
