@@ -482,6 +482,20 @@ def test_inspect_json_is_json_with_null_for_infinity(tmp_path, net):
     assert any(m["sigma_tr_below"] is None for m in doc["models"])  # Table IV's inf widths
 
 
+def test_merged_logs_must_share_one_sample_time(inputs):
+    # the library refuses it (the command used to check it alone)
+    from afrid.errors import DataError
+    from afrid.preprocess import merge, preprocess
+
+    frame = read_table(inputs / "raw.parquet").frame
+    a = preprocess(frame, op="OP1", path="air", sample_time=0.1)
+    b = preprocess(frame, op="OP2", path="air", sample_time=0.05)
+    with pytest.raises(DataError, match=r"different sample times \(0.05 s, 0.1 s\)"):
+        merge([a, b])
+    assert set(merge([a, preprocess(frame, op="OP2", path="air")]).experiments) == {
+        "OP1/air", "OP2/air"}
+
+
 def test_design_prbs_json_goes_to_stdout(tmp_path):
     res = run("design-prbs", "--speed", "1000", "--signal", "tr", "--low", "3", "--high", "4",
               "--order", "5", "--json", "-o", tmp_path / "x.parquet")
