@@ -1,7 +1,7 @@
 """Preprocessing of raw bench logs: anti-alias filter, down-sampling, steady state, Eq. 13/14.
 
 A raw log (``time, ne, tr, fp, lambda`` and optionally ``maf`` at e.g. 1 kHz) becomes the
-signal table of SPEC.md at the model sample time ``T``:
+signal table of docs/contract.md at the model sample time ``T``:
 
 - measured channels (``ne``, ``lambda``, ``maf``) pass a linear-phase FIR low-pass (Kaiser
   window, passband flat to ``0.4 / T``, >= 60 dB from ``0.6 / T``: 4 Hz and 6 Hz at

@@ -8,9 +8,9 @@ product blends every parameter and the total weight, and the recursion, which ca
 vectorised because each output feeds the next, runs in a second small compiled kernel
 (numba, see docs/dependencies.md).
 
-Initial state (SPEC.md): inputs before k = 0 equal their value at k = 0; outputs before k = 0
-equal the steady state of the model frozen at the first sample; ``tr(k - delta)`` for
-``k < delta`` is ``tr(0)``.
+Initial state (docs/contract.md): inputs before k = 0 equal their value at k = 0; outputs
+before k = 0 equal the steady state of the model frozen at the first sample;
+``tr(k - delta)`` for ``k < delta`` is ``tr(0)``.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def _blended_recursion(P, ny, u, y, k0, y0, u0):  # pragma: no cover - compiled
 
 
 def delayed(x: np.ndarray, delta: int) -> np.ndarray:
-    """``x(k - delta)`` with ``x(0)`` before the start (SPEC convention)."""
+    """``x(k - delta)`` with ``x(0)`` before the start (the initial state of docs/contract.md)."""
     x = np.asarray(x, dtype=float)
     if delta == 0 or x.size == 0:
         return x
