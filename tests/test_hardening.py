@@ -529,19 +529,17 @@ def _numerically_bad(case, tmp_path, net, signals):
                tmp_path / "m.parquet")
 
 
-@pytest.mark.xfail(strict=True, reason="model.py / simulate.py: weights underflow to 0 and "
-                   "the blended recursion divides by zero; needs a width floor or a total-"
-                   "weight check with a clear error")
 @pytest.mark.parametrize("case", ["sigma_ne 1e-300", "ne 1e200"])
 def test_underflowing_weights_are_a_clear_error(case, tmp_path, net, signals):
-    one_line_error(_numerically_bad(case, tmp_path, net, signals))
+    msg = one_line_error(_numerically_bad(case, tmp_path, net, signals))
+    assert "air path: at sample " in msg and "every local model's weight is zero" in msg
 
 
-@pytest.mark.xfail(strict=True, reason="simulate.py: a network without a fuel path gives "
-                   "all-NaN lambda_s and exit 0; needs an error or a named warning")
-def test_a_one_path_network_warns_or_fails(tmp_path, net, signals):
+def test_a_one_path_network_warns(tmp_path, net, signals):
     res = _numerically_bad("one path", tmp_path, net, signals)
-    assert res.exit_code == 1 or "warning:" in res.stderr
+    assert res.exit_code == 0
+    assert "warning: " in res.stderr and "has no fuel path, so mf_s and lambda_s are NaN" \
+        in res.stderr
 
 
 @pytest.mark.xfail(strict=True, reason="validate.py / simulate.py: an unstable network gives "

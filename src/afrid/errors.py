@@ -16,6 +16,7 @@ __all__ = [
     "LogFormatError",
     "PathError",
     "OutputError",
+    "AfridWarning",
 ]
 
 
@@ -57,3 +58,7 @@ class PathError(AfridError, ValueError):
 
 class OutputError(AfridError, OSError):
     """An output cannot be written (a folder, a missing or read-only folder, a full disk)."""
+
+
+class AfridWarning(UserWarning):
+    """A result that is valid but probably not what was meant (shown as ``warning: ...``)."""

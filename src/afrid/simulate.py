@@ -15,6 +15,7 @@ before k = 0 equal the steady state of the model frozen at the first sample;
 
 from __future__ import annotations
 
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .errors import DataError
+from .errors import AfridWarning, DataError, ModelError
 from .files import ArrowTable, Table
 from .model import Network, PathNetwork
 from .signals import experiment_rows_of_keys
@@ -210,6 +211,15 @@ def simulate_path(
         else:
             w = weights[k0:k1]
         P = np.matmul(w, theta, out=pbuf[:m])
+        total = P[:, -1]
+        if not np.all(total > 0):  # also NaN: every validity underflowed (or overflowed)
+            k = k0 + int(np.flatnonzero(~(total > 0))[0])
+            raise ModelError(
+                f"{path.path} path: at sample {k} (ne {ne[k]:.6g} 1/min, tr(k-delta) "
+                f"{trd[k]:.6g} %) every local model's weight is zero: the point is too far "
+                "from every centre for the widths; check the inputs or widen the validity "
+                "functions (sigma)"
+            )
         if k0 == 0:
             par = P[0] / P[0, -1]
             y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
@@ -302,6 +312,12 @@ def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
         The table's time step is not the model's sample time.
     """
     cols = {c: table.numeric(c, finite=True) for c in ("time", "ne", "tr", "fp")}
+    missing = [p for p in ("air", "fuel") if getattr(network, p) is None]
+    if missing:
+        warnings.warn(
+            f"{table.source}: the network has no {missing[0]} path, so "
+            f"{'ma_s' if missing[0] == 'air' else 'mf_s'} and lambda_s are NaN; simulate with "
+            "a network of both paths for lambda", AfridWarning, stacklevel=2)
     n = cols["time"].size
     keys = None
     if "op" in table.columns and "path" in table.columns:
