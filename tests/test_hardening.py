@@ -542,11 +542,21 @@ def test_a_one_path_network_warns(tmp_path, net, signals):
         in res.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="validate.py / simulate.py: an unstable network gives "
-                   "fit -inf and 1e300 errors with exit 0; needs an error or a named warning")
-def test_an_unstable_network_in_validate_warns_or_fails(tmp_path, net, signals):
-    res = _numerically_bad("unstable", tmp_path, net, signals)
-    assert res.exit_code == 1 or "unstable" in res.stderr
+def test_an_unstable_network_in_validate_is_an_error(tmp_path, net, signals):
+    msg = one_line_error(_numerically_bad("unstable", tmp_path, net, signals))
+    assert "air path: the local model(s) OP1, OP2, OP3" in msg
+    assert "pole on or outside the unit circle (largest modulus 1.5)" in msg
+    assert not (tmp_path / "m.parquet").exists()
+
+
+def test_a_pole_at_one_is_an_error_not_nan(tmp_path, net, signals):
+    table = pq.read_table(net)
+    a = table.column("a").to_pylist()
+    a[0] = [-1.0] + [0.0] * (len(a[0]) - 1)  # y(k) = y(k-1) + ...: a pole at 1
+    bad = _rewrite(net, tmp_path / "bad.parquet", column="a", values=pa.array(a))
+    msg = one_line_error(run("simulate", "--model", bad, signals, "-o", tmp_path / "o.parquet"))
+    assert "the local model(s) OP1 have a pole on or outside the unit circle (largest " \
+        "modulus 1)" in msg
 
 
 def test_stdout_is_named_stdout(tmp_path):

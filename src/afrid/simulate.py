@@ -181,6 +181,14 @@ def simulate_path(
     ne = np.ascontiguousarray(ne, dtype=float)
     tr = np.asarray(tr, dtype=float)
     n = _check_inputs(u=u, ne=ne, tr=tr) if check else u.size
+    unstable = [m for m in path.models if not m.max_pole_modulus < 1.0]
+    if unstable:  # a free run through them diverges (or, a pole at 1, has no steady state)
+        raise ModelError(
+            f"{path.path} path: the local model(s) {', '.join(m.op for m in unstable)} have a "
+            f"pole on or outside the unit circle (largest modulus "
+            f"{max(m.max_pole_modulus for m in unstable):.4g}), a simulation through them "
+            "diverges; refit them or leave them out"
+        )
     y = np.empty(n)
     if n == 0:
         return y
@@ -224,6 +232,12 @@ def simulate_path(
             par = P[0] / P[0, -1]
             y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
         _blended_recursion(P, ny, u, y, k0, y0, u[0])
+    if not np.all(np.isfinite(y)):  # one pass over the result, not in the hot loop
+        k = int(np.flatnonzero(~np.isfinite(y))[0])
+        raise ModelError(
+            f"{path.path} path: the simulated output is not finite from sample {k} on: the "
+            "blended model is unstable along the record; check the local models (afrid inspect)"
+        )
     return y
 
 
