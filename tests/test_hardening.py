@@ -446,6 +446,15 @@ def test_design_prbs_refuses_a_huge_order_before_allocating(tmp_path):
     assert not out.exists()
 
 
+def test_synth_refuses_a_long_log_before_allocating(inputs):
+    out = inputs / "raw2.parquet"
+    msg = one_line_error(run("synth", "--op", "OP1", "--excitation", inputs / "exc.parquet",
+                             "--max-samples", "1000", "-o", out))
+    assert "the excitation lasts 19.3 s, 19,300 rows at the log rate, more than the limit of " \
+        "1,000; shorten it or raise --max-samples" in msg
+    assert not out.exists()
+
+
 def test_scenario_refuses_a_tiny_sample_time_before_allocating(tmp_path, net):
     table = pq.read_table(net)
     fast = tmp_path / "fast.parquet"

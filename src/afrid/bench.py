@@ -276,7 +276,8 @@ class BenchRun:
     clean_lambda: np.ndarray = field(repr=False)
 
 
-def _excitation_command(exc: pd.DataFrame, signal: str, sample_time: float, source: str):
+def _excitation_command(exc: pd.DataFrame, signal: str, sample_time: float, source: str,
+                        factor: int = 1, max_samples: int | None = None):
     time = exc["time"].to_numpy(dtype=float)
     value = exc[signal].to_numpy(dtype=float)
     step = time_step(time, source)
@@ -288,6 +289,11 @@ def _excitation_command(exc: pd.DataFrame, signal: str, sample_time: float, sour
     k = int(round(duration / sample_time))
     if k < 2:
         raise DataError(f"{source}: the excitation is shorter than two model samples")
+    if max_samples is not None and k * factor > max_samples:  # before anything is allocated
+        raise DataError(
+            f"{source}: the excitation lasts {duration:g} s, {k * factor:,} rows at the log "
+            f"rate, more than the limit of {max_samples:,}; shorten it or raise --max-samples"
+        )
     # the command at t = kT is the latest excitation sample at or before kT (held)
     idx = np.searchsorted(time, np.arange(k) * sample_time + 1e-9 * step, side="right") - 1
     return value[idx]
@@ -395,6 +401,7 @@ def run_bench(
     hold: float | None = None,
     excitation_meta: Mapping[str, Any] | None = None,
     source: str = "excitation",
+    max_samples: int | None = None,
 ) -> BenchRun:
     """Run the virtual test bench on one excitation.
 
@@ -418,6 +425,8 @@ def run_bench(
         :func:`operating_point`).
     excitation_meta
         The excitation's design metadata; its speed is checked against the op's.
+    max_samples
+        Refuse a log longer than this many rows (checked before anything is allocated).
 
     Returns
     -------
@@ -432,7 +441,7 @@ def run_bench(
         raise DataError(f"{source}: the excitation has no 'time' column")
     ts = net.sample_time
     factor = whole_ratio(cfg.rate, ts, "rate", error=DesignError)
-    u = _excitation_command(excitation, signal, ts, source)
+    u = _excitation_command(excitation, signal, ts, source, factor, max_samples)
     _check_design_speed(excitation_meta, operating_point(net, op), source)
     eng = _run_engine(net, op, path, u, hold)
     point = eng.point

@@ -10,6 +10,7 @@ from ._common import (
     examples,
     handle_errors,
     info,
+    max_samples_option,
     model_option,
     output_option,
 )
@@ -61,11 +62,12 @@ _EXAMPLE = examples(
 @click.option("--revs-per-cycle", type=click.IntRange(min=1), default=None,
               show_default="the excitation's metadata, else 2")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@max_samples_option()
 @output_option()
 @handle_errors
 def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_maf, noise_ne,
             ripple_lambda, ripple_bank, pulsation_maf, cylinders, banks, revs_per_cycle, seed,
-            output):
+            max_samples, output):
     """Virtual engine test bench: run a network model as the true engine at one operating point.
 
     Constant speed, the excited input from EXC (held between its samples), the other input
@@ -99,7 +101,7 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
         network, name = read_network(model_path), display_name(model_path)
     run = run_bench(
         exc.frame, op=op, network=network, path=path, config=config, hold=hold,
-        engine_name=name, excitation_meta=em, source=exc.source,
+        engine_name=name, excitation_meta=em, source=exc.source, max_samples=max_samples,
     )
     p = run.point
     lam = run.truth["lambda"]
