@@ -1,4 +1,8 @@
-"""``afrid synth``: the virtual engine test bench (a raw 1 kHz log from a network model)."""
+"""``afrid synth``: the virtual engine test bench (a raw 1 kHz log from a network model).
+
+With ``--drive``: the virtual car (docs/car.md), a drive cycle through an ECU, logged as
+TunerStudio does (``.mlg`` v2, ``.msl``, ``.csv``) or as a model-rate Parquet table.
+"""
 
 from __future__ import annotations
 
@@ -25,18 +29,86 @@ _EXAMPLE = examples(
     "    -o OP4-fuel.exc.parquet",
     "afrid synth --model paper.parquet --op OP4 --path fuel --excitation OP4-fuel.exc.parquet \\",
     "    --noise-lambda 0.005 -o OP4-fuel.raw.parquet",
+    "afrid synth --drive -o drive.mlg --truth drive.truth.parquet",
+    "afrid synth --drive --open-loop --fuel-trim-prbs 3 --seed 2 -o drive.csv",
+    "afrid synth --drive --film --format parquet -o drive.parquet",
+    "afrid synth --drive --no-quirks -o clean.mlg",
+    "afrid import clean.mlg --keep MAP,Gego,DFCO -o drive.signals.parquet",
 )
+
+#: --drive output formats; the text ones may go to a terminal
+_FORMATS = ("mlg", "msl", "csv", "parquet")
+_TEXT = ("msl", "csv")
+
+
+def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt, truth,
+           seed, output):
+    """The --drive variant: one library call, then write the log (and the truth)."""
+    from pathlib import Path
+
+    from ..car import EcuConfig, Engine, Logger, synthesize_drive
+    from ..car.ecu import FuelTrimPrbs, SpeeduinoControl
+    from ..car.engine import Film
+    from ..car.logfiles import write_log
+    from ..files import display_name, read_table, write_table
+
+    if fmt is None:
+        fmt = Path(output).suffix.lower().lstrip(".") if output != "-" else ""
+        if fmt not in _FORMATS:
+            raise click.UsageError(
+                f"cannot tell the log format from -o {output!r}; give --format "
+                f"{'|'.join(_FORMATS)} or an output ending in .mlg, .msl, .csv or .parquet"
+            )
+    check_outputs({"-o": output, "--truth": truth}, inputs=(model_path, cycle_path),
+                  text=("-o",) if fmt in _TEXT else ())
+    if model_path is None:
+        from ..paper import BENCH_ENGINE, bench_engine
+
+        network, name = bench_engine(), BENCH_ENGINE
+    else:
+        from ..modelfiles import read_network
+
+        network, name = read_network(model_path), display_name(model_path)
+    cycle, cycle_name = None, "standard"
+    if cycle_path is not None:
+        cycle, cycle_name = read_table(cycle_path).frame, display_name(cycle_path)
+    ecu = EcuConfig(
+        ve_error=ve_error / 100.0,
+        control=SpeeduinoControl(ego=None) if open_loop else SpeeduinoControl(),
+        trim=None if not fuel_trim else FuelTrimPrbs(amplitude=fuel_trim / 100.0),
+    )
+    engine = Engine(network=network, name=name, film=Film() if film else None)
+    logger = Logger(stale_first=False, duplicate=0.0) if no_quirks else Logger()
+    run = synthesize_drive(engine, cycle, ecu=ecu, logger=logger, seed=seed,
+                           cycle_name=cycle_name)
+    c = run.meta["contents"]
+    info(
+        f"{name} through {cycle_name} ({run.meta['cycle']['duration_s']:g} s): "
+        f"{c['records']} records, {c['duplicate_stamps']} duplicated stamps, "
+        f"{len(c['stops'])} logger stops, fuel cut {c['fuel_cut_s']:.1f} s, "
+        f"{c['lambda_pinned_records']['lean']} records at the lean limit"
+    )
+    table = run.drive.frame.assign(fuel_cut=run.drive.frame["fuel_cut"].astype("int8"))
+    if truth is not None:
+        write_table(table, truth, kind="signals", meta=run.meta)
+    if fmt == "parquet":
+        write_table(table, output, kind="signals", meta=run.meta)
+    else:
+        write_log(run.records, output, fmt)
+    info(f"{fmt} -> {display_name(output, output=True)}")
 
 
 @click.command("synth", epilog=_EXAMPLE)
 @model_option("Network file run as the true engine.",
               show_default="the published model with all nine fuel-path models (docs/bench.md)")
-@click.option("--op", required=True, help="Operating point of the model (e.g. OP1).")
+@click.option("--op", default=None,
+              help="Operating point of the model (e.g. OP1); needed without --drive.")
 @click.option("--path", type=click.Choice(["air", "fuel"]), default=None,
               show_default="from the excitation's column (tr: air, fp: fuel)",
               help="Path excited.")
-@click.option("--excitation", required=True, metavar="EXC",
-              help="Excitation file (time and tr or fp), e.g. from afrid design-prbs.")
+@click.option("--excitation", default=None, metavar="EXC",
+              help="Excitation file (time and tr or fp), e.g. from afrid design-prbs; needed "
+                   "without --drive.")
 @click.option("--rate", type=Number(0.0, min_open=True), default=1000.0, show_default=True,
               metavar="HZ",
               help="Log rate, a whole multiple of the model rate.")
@@ -61,17 +133,55 @@ _EXAMPLE = examples(
 @click.option("--revs-per-cycle", type=click.IntRange(min=1), default=None,
               show_default="the excitation's metadata, else 2")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
-@output_option()
+@click.option("--drive", is_flag=True,
+              help="The virtual car: drive a cycle through an ECU and log it (docs/car.md).")
+@click.option("--cycle", "cycle_path", default=None, metavar="FILE",
+              show_default="the shipped 12-minute cycle",
+              help="--drive: Parquet drive cycle (time, ne, tr).")
+@click.option("--open-loop", is_flag=True,
+              help="--drive: no closed-loop lambda correction (Gego stays 100 %).")
+@click.option("--fuel-trim-prbs", "fuel_trim", type=Number(0.0, maximum=50.0, max_open=True),
+              default=None, metavar="PCT", show_default="none",
+              help="--drive: a PRBS fuel trim of +-PCT % (fuel excitation that does not follow "
+                   "the air).")
+@click.option("--film", is_flag=True,
+              help="--drive: an X-tau wall-wetting film in front of the fuel path (its maps go "
+                   "to the truth).")
+@click.option("--ve-error", type=Number(0.0, maximum=50.0, max_open=True), default=10.0,
+              show_default=True, metavar="PCT",
+              help="--drive: largest error of the ECU's VE table [%].")
+@click.option("--no-quirks", is_flag=True,
+              help="--drive: log without TunerStudio's stale first record and duplicated "
+                   "stamps.")
+@click.option("--format", "fmt", type=click.Choice(_FORMATS), default=None,
+              show_default="from the output's suffix", help="--drive: the log's format.")
+@click.option("--truth", default=None, metavar="FILE",
+              help="--drive: also write the model-rate drive with the truth (Parquet).")
+@output_option("Output file ('-': stdout; Parquet and .mlg refused on a terminal): Parquet, "
+               "with --drive the log.")
 @handle_errors
 def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_maf, noise_ne,
             ripple_lambda, ripple_bank, pulsation_maf, cylinders, banks, revs_per_cycle, seed,
+            drive, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt, truth,
             output):
     """Virtual engine test bench: run a network model as the true engine at one operating point.
 
     Constant speed, the excited input from EXC (held between its samples), the other input
     held at its steady value; writes a raw log time, ne, tr, fp, lambda, maf at --rate with
     EGO noise, crank-synchronous ripple, maf pulsation and speed noise. Reproducible by seed.
+
+    With --drive, the virtual car instead: the engine driven through a speed and throttle
+    cycle by a speed-density ECU (VE table with a known error, acceleration enrichment, fuel
+    cut, closed-loop PI), logged at about 15 Hz as TunerStudio does (.mlg v2, .msl, .csv with
+    their quirks), the engine's local models at every grid point in the truth metadata.
     """
+    if drive:
+        _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt,
+               truth, seed, output)
+        return
+    for name, value in (("--op", op), ("--excitation", excitation)):
+        if value is None:
+            raise click.UsageError(f"{name} is required (or give --drive for the virtual car)")
     check_outputs({"-o": output}, inputs=(model_path, excitation))
     from ..bench import BenchConfig, run_bench
     from ..files import display_name, read_table, write_table

@@ -1,0 +1,229 @@
+"""The virtual car driven through a cycle: engine, sensors and ECU in one closed loop.
+
+Everything that does not depend on the fuel is computed for the whole cycle at once: the air
+path (the network's compiled kernel), MAP, the ECU's sensor readings and its VE-table air
+estimate, the fuel cut, the PRBS trim, the fuel path's blended parameters (they depend on
+speed and throttle only) and the film's maps. What is left is the loop that cannot be
+vectorised, because the pulse width depends on lambda, which depends on the earlier pulse
+widths: per model sample, the fuel path's blended ARX recursion, the film, the wideband's lag,
+and the ECU's controller. It runs on plain Python floats (the controller is any object with a
+``step`` method, :class:`afrid.car.ecu.Controller`): the whole drive of the shipped cycle
+(7,201 samples) takes 134-324 ms, most of it in this loop (benchmarks/bench_car.py).
+
+Causality: the engine's models are strictly proper (``mf(k)`` depends on ``fp`` up to
+``k - 1``), so at sample ``k`` the engine gives ``mf(k)`` and lambda, the ECU reads the
+sensors and sets ``fp(k)``, which the engine sees from ``k + 1`` on.
+
+Initial state: the engine is steady at the first sample with the ECU's uncorrected fuelling
+(the SPEC's convention: inputs before ``k = 0`` equal the first, outputs the steady state).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..errors import DataError, DesignError, ModelError
+from .ecu import EcuConfig, Reading, VeTable, fuel_cut_flags, ve_table
+from .engine import Engine, fuel_parameters
+from .sensors import AIR_LAMBDA, Sensors, first_order_lag, lag_coefficient
+
+__all__ = ["Drive", "drive"]
+
+
+@dataclass(frozen=True, eq=False)
+class Drive:
+    """One drive at the model rate: the ECU's view and the truth.
+
+    ``frame`` columns: ``time``, ``ne``, ``tr`` (the cycle, true), ``fp`` (the ECU's pulse
+    width = the engine's input [ms]), ``lambda`` (the wideband as the ECU read it), ``ma``,
+    ``mf`` (true masses [g/cyl]), ``lambda_true`` (NaN with no fuel: infinite), ``map`` (true
+    MAP [kPa]), ``map_sensor`` and ``lambda_sensor`` (the sensors' noise-free states),
+    ``rpm_ecu``, ``map_ecu``, ``tps_ecu`` (readings), ``tps_dot`` [%/s], ``ve`` (the ECU's
+    VE), ``mf_base``, ``accel``, ``ego``, ``trim`` (fractions), ``fuel_cut`` (bool),
+    ``fp_engine`` (the pulse width the fuel path sees: ``fp`` with the film's mass change,
+    equal to ``fp`` without film), ``film_x``, ``film_tau`` (only with a film).
+    """
+
+    frame: pd.DataFrame
+    engine: Engine
+    ecu: EcuConfig
+    sensors: Sensors
+    table: VeTable
+    seed: int
+
+
+def _check_trim(ecu: EcuConfig, engine: Engine, ne: np.ndarray) -> None:
+    if ecu.trim is None:
+        return
+    from ..excitation import clock_multiple
+    from ..timing import engine_timing
+
+    timing = engine_timing(float(ne.min()), cylinders=engine.cylinders,
+                           revs_per_cycle=engine.revs_per_cycle, banks=engine.banks)
+    try:
+        clock_multiple(timing, engine.sample_time, int(ecu.trim.clock))
+    except DesignError as exc:
+        raise DesignError(f"fuel-trim PRBS: {exc}") from None
+
+
+def drive(engine: Engine, ne: np.ndarray, tr: np.ndarray, *, ecu: EcuConfig | None = None,
+          sensors: Sensors | None = None, seed: int = 0) -> Drive:
+    """Drive the car through a speed and throttle profile at the model rate.
+
+    Parameters
+    ----------
+    engine
+        The engine (network, geometry, injector, optional film).
+    ne, tr
+        Speed [1/min] and throttle [%] at the model samples (:func:`model_rate_cycle`).
+    ecu
+        The ECU's tune (default :class:`~afrid.car.ecu.EcuConfig`).
+    sensors
+        Sensor settings (default :class:`~afrid.car.sensors.Sensors`).
+    seed
+        Seed of the sensor noise and of the PRBS phase.
+
+    Returns
+    -------
+    Drive
+
+    Raises
+    ------
+    ModelError
+        The air path gives a non-positive air mass (the throttle leaves the model's range).
+    DesignError
+        The PRBS trim's clock breaks the clock rule at the cycle's lowest speed.
+    """
+    ecu = ecu or EcuConfig()
+    sensors = sensors or Sensors()
+    ne = np.ascontiguousarray(ne, dtype=float)
+    tr = np.ascontiguousarray(tr, dtype=float)
+    if ne.shape != tr.shape or ne.ndim != 1 or ne.size < 2:
+        raise DataError(f"ne and tr must be one-dimensional, equally long and have two samples "
+                        f"or more, got {ne.shape} and {tr.shape}")
+    _check_trim(ecu, engine, ne)
+    from ..simulate import simulate_path
+
+    T = engine.sample_time
+    n = ne.size
+    lth = engine.network.lth
+    ma = simulate_path(engine.air, tr, ne, tr, engine.network.delta)
+    if np.any(ma <= 0):
+        k = int(np.flatnonzero(ma <= 0)[0])
+        raise ModelError(
+            f"the engine's air path gives a non-positive air mass at t = {k * T:.1f} s "
+            f"(ne {ne[k]:.0f} 1/min, tr {tr[k]:.3g} %): the cycle leaves the model's range; "
+            "open the closed throttle"
+        )
+    map_true = engine.map_from_air(ma, ne)
+    map_sensor = first_order_lag(map_true, sensors.map_tau, T)
+
+    rng = np.random.default_rng(seed)
+    rpm_ecu = ne + sensors.rpm_noise * rng.standard_normal(n)
+    tps_ecu = tr + sensors.tps_noise * rng.standard_normal(n)
+    map_ecu = map_sensor + sensors.map_noise * rng.standard_normal(n)
+    lam_noise = sensors.lambda_noise * rng.standard_normal(n)
+    tps_dot = np.concatenate([[0.0], np.diff(tps_ecu) / T])
+
+    table = ve_table(engine, ecu)
+    ve = table.lookup(rpm_ecu, map_ecu)
+    mf_base = engine.air_from_map(map_ecu, rpm_ecu, ve) / (lth * ecu.lambda_target)
+    cut = fuel_cut_flags(rpm_ecu, tps_ecu, ecu.fuel_cut, T)
+    trim = ecu.trim.trim(n, seed) if ecu.trim is not None else np.zeros(n)
+
+    abar, bbar, cbar = fuel_parameters(engine, ne, tr)
+    if engine.film is not None:
+        film_x, film_tau = engine.film.at(ne, ma)
+        film_a = np.exp(-T / film_tau)
+    else:
+        film_x = film_a = None
+
+    out = _closed_loop(
+        engine=engine, ecu=ecu, sensors=sensors, ma=ma, abar=abar, bbar=bbar, cbar=cbar,
+        film_x=film_x, film_a=film_a, reading=(rpm_ecu, map_ecu, tps_ecu, tps_dot, mf_base),
+        lam_noise=lam_noise, cut=cut, trim=trim,
+    )
+    mf = out["mf"]
+    lam_true = np.where(mf > 0, ma / (lth * np.where(mf > 0, mf, 1.0)), np.nan)
+    frame = pd.DataFrame({
+        "time": np.arange(n) * T, "ne": ne, "tr": tr, "fp": out["fp"], "lambda": out["lambda"],
+        "ma": ma, "mf": mf, "lambda_true": lam_true, "map": map_true, "map_sensor": map_sensor,
+        "lambda_sensor": out["lambda_sensor"], "rpm_ecu": rpm_ecu, "map_ecu": map_ecu,
+        "tps_ecu": tps_ecu, "tps_dot": tps_dot, "ve": ve, "mf_base": mf_base,
+        "accel": out["accel"], "ego": out["ego"], "trim": trim, "fuel_cut": cut,
+        "fp_engine": out["fp_engine"],
+    })
+    if engine.film is not None:
+        frame["film_x"] = film_x
+        frame["film_tau"] = film_tau
+    return Drive(frame=frame, engine=engine, ecu=ecu, sensors=sensors, table=table,
+                 seed=int(seed))
+
+
+def _closed_loop(*, engine, ecu, sensors, ma, abar, bbar, cbar, film_x, film_a, reading,
+                 lam_noise, cut, trim) -> dict[str, np.ndarray]:
+    """The per-sample loop: fuel recursion, film, wideband lag, controller, injector."""
+    T = engine.sample_time
+    n = ma.size
+    lth = engine.network.lth
+    k_inj, t_dead = engine.k_inj, engine.t_dead
+    lo, hi = sensors.lambda_range
+    a_lam = lag_coefficient(sensors.lambda_tau, T)
+    controller = ecu.control.start(T)
+    target = ecu.lambda_target
+    rpm_l, map_l, tps_l, dot_l, base_l = (np.asarray(v, dtype=float).tolist() for v in reading)
+    ma_l = ma.tolist()
+    A, B, C = abar.tolist(), bbar.tolist(), cbar.tolist()
+    ny, nb = abar.shape[1], bbar.shape[1]
+    noise_l, cut_l, trim_l = lam_noise.tolist(), cut.tolist(), trim.tolist()
+    film = film_x is not None
+    x_l = film_x.tolist() if film else None
+    af_l = film_a.tolist() if film else None
+
+    # the steady state at k = 0 with the ECU's uncorrected fuelling
+    fp0 = 0.0 if cut_l[0] else t_dead + base_l[0] / k_inj
+    y0 = (C[0] + sum(B[0]) * fp0) / (1.0 + sum(A[0]))
+    film_m = x_l[0] * engine.k_inj * max(fp0 - t_dead, 0.0) / (1.0 - af_l[0]) if film else 0.0
+    u_hist = [fp0] * nb  # u_hist[j] = u(k-1-j), the fuel path's input
+    y_hist = [y0] * ny  # y_hist[i] = mf(k-1-i)
+    lam0 = ma_l[0] / (lth * y0) if y0 * lth * AIR_LAMBDA > ma_l[0] else AIR_LAMBDA
+    state = lam0
+
+    fp_o, fpe_o, mf_o, lam_o, sens_o, ae_o, ego_o = ([0.0] * n for _ in range(7))
+    for k in range(n):
+        a_k, b_k = A[k], B[k]
+        acc = C[k]
+        for j in range(nb):
+            acc += b_k[j] * u_hist[j]
+        for i in range(ny):
+            acc -= a_k[i] * y_hist[i]
+        mf = acc
+        ma_k = ma_l[k]
+        lam_c = ma_k / (lth * mf) if mf * lth * AIR_LAMBDA > ma_k else AIR_LAMBDA
+        state = a_lam * state + (1.0 - a_lam) * lam_c
+        lam = min(max(state + noise_l[k], lo), hi)
+        cmd = controller.step(Reading(
+            time=k * T, rpm=rpm_l[k], map=map_l[k], tps=tps_l[k], tps_dot=dot_l[k], lam=lam,
+            mf_base=base_l[k], lambda_target=target, fuel_cut=cut_l[k],
+        ))
+        mf_want = cmd.mf * (1.0 + trim_l[k])
+        fp = 0.0 if (cut_l[k] or mf_want <= 0.0) else t_dead + mf_want / k_inj
+        u = fp
+        if film:
+            m_inj = k_inj * max(fp - t_dead, 0.0)
+            x, a = x_l[k], af_l[k]
+            m_cyl = (1.0 - x) * m_inj + (1.0 - a) * film_m
+            film_m = a * film_m + x * m_inj
+            u = fp + (m_cyl - m_inj) / k_inj
+        u_hist.insert(0, u)
+        u_hist.pop()
+        y_hist.insert(0, mf)
+        y_hist.pop()
+        fp_o[k], fpe_o[k], mf_o[k], lam_o[k], sens_o[k] = fp, u, mf, lam, state
+        ae_o[k], ego_o[k] = cmd.accel, cmd.ego
+    return {"fp": np.array(fp_o), "fp_engine": np.array(fpe_o), "mf": np.array(mf_o),
+            "lambda": np.array(lam_o), "lambda_sensor": np.array(sens_o),
+            "accel": np.array(ae_o), "ego": np.array(ego_o)}

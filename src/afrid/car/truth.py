@@ -1,0 +1,76 @@
+"""The truth a drive-log identifier is checked against: the engine at every grid point.
+
+For every operating point of the engine's network (the nine published ones by default) the
+truth records, from the network's static maps (no simulation):
+
+- the steady state at the op's speed and throttle with stoichiometric fuelling:
+  ``ne_e, tr_e, ma_e, map_e, fp_e`` (the pulse width for lambda = 1), ``mf_e``;
+- the small-signal static gains ``gain_air`` (d ma / d tr, a central difference of the air
+  path's static map over +-0.005 %) and ``gain_fuel`` (d mf / d fp: the fuel path's static map
+  is affine in ``fp``), and seen through lambda, ``dlambda_dtr`` and ``dlambda_dfp``;
+- the local models of both paths at the op (``a``, ``b``, ``d``, as in the network);
+- the ECU's view: the deliberate VE error ``ve_error`` at the op's (ne, MAP), the table's
+  effective error ``ve_error_table`` (the deliberate one through the 16 x 16 table's bilinear
+  interpolation), and ``lambda_open_loop``, the steady lambda the ECU's open-loop fuelling
+  gives there;
+- with a film, its ``film_x`` and ``film_tau`` at the op.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .ecu import EcuConfig, VeTable, true_ve
+from .engine import Engine, steady_air, steady_fuel
+
+__all__ = ["grid_truth", "open_loop_lambda"]
+
+_DTR = 0.005
+
+
+def open_loop_lambda(engine: Engine, ecu: EcuConfig, table: VeTable, ne: float,
+                     tr: float) -> float:
+    """Steady lambda at ``(ne, tr)`` with the ECU's open-loop fuelling (no corrections)."""
+    lth = engine.network.lth
+    ma = steady_air(engine, ne, tr)
+    map_kpa = engine.map_from_air(ma, ne)
+    ma_est = engine.air_from_map(map_kpa, ne, table.lookup(ne, map_kpa))
+    fp = engine.t_dead + ma_est / (lth * ecu.lambda_target) / engine.k_inj
+    return float(ma / (lth * steady_fuel(engine, ne, tr, fp)))
+
+
+def grid_truth(engine: Engine, ecu: EcuConfig, table: VeTable) -> list[dict[str, Any]]:
+    """One entry per operating point of the network (see the module docstring)."""
+    lth = engine.network.lth
+    fuel_models = {m.op: m for m in engine.fuel.models}
+    out = []
+    for m in engine.air.models:
+        ne, tr = m.ne_e, m.tr_e
+        ma = float(steady_air(engine, ne, tr))
+        f0 = float(steady_fuel(engine, ne, tr, 0.0))
+        gain_fuel = float(steady_fuel(engine, ne, tr, 1.0)) - f0
+        fp = (ma / lth - f0) / gain_fuel
+        gain_air = float(steady_air(engine, ne, tr + _DTR) - steady_air(engine, ne, tr - _DTR)
+                         ) / (2 * _DTR)
+        map_kpa = float(engine.map_from_air(ma, ne))
+        e = float(ecu.ve_error_at(ne, map_kpa))
+        entry: dict[str, Any] = {
+            "op": m.op, "ne_e": ne, "tr_e": tr, "ma_e": ma, "map_e": map_kpa, "fp_e": fp,
+            "mf_e": ma / lth, "gain_air": gain_air, "gain_fuel": gain_fuel,
+            "dlambda_dtr": gain_air / ma, "dlambda_dfp": -gain_fuel * lth / ma,
+            "air_model": {"a": m.a.tolist(), "b": m.b.tolist(), "d": m.d},
+            "ve_error": e,
+            "ve_error_table": float(table.lookup(ne, map_kpa) / true_ve(engine, ne, map_kpa))
+            - 1.0,
+            "lambda_open_loop": open_loop_lambda(engine, ecu, table, ne, tr),
+        }
+        fm = fuel_models.get(m.op)
+        if fm is not None:
+            entry["fuel_model"] = {"a": fm.a.tolist(), "b": fm.b.tolist(), "d": fm.d}
+        if engine.film is not None:
+            x, tau = engine.film.at(np.array([ne]), np.array([ma]))
+            entry["film_x"], entry["film_tau"] = float(x[0]), float(tau[0])
+        out.append(entry)
+    return out
