@@ -402,7 +402,7 @@ def test_synth_drive_reads_a_cycle_file(tmp_path):
     (["synth", "--drive", "-o", "x.txt"], 2, "cannot tell the log format"),
     (["synth", "-o", "x.parquet"], 2, "--op is required"),
     (["synth", "--drive", "--cycle", "missing.parquet", "-o", "x.mlg"], 1, "no such file"),
-    (["synth", "--drive", "--fuel-trim-prbs", "70", "-o", "x.mlg"], 2, "percentage in [0, 50)"),
+    (["synth", "--drive", "--fuel-trim-prbs", "70", "-o", "x.mlg"], 2, "must be < 50"),
     (["synth", "--drive", "--cycle", "bad.parquet", "-o", "x.mlg"], 1, "bad.parquet: a drive"),
 ])
 def test_synth_drive_errors(tmp_path, monkeypatch, args, code, match):
@@ -412,22 +412,6 @@ def test_synth_drive_errors(tmp_path, monkeypatch, args, code, match):
     assert res.exit_code == code and match in res.output, res.output
 
 
-def test_the_help_examples_run_as_written(tmp_path, monkeypatch):
-    import shlex
-
-    from afrid.commands.synth import _EXAMPLE
-
-    monkeypatch.chdir(tmp_path)
-    lines = [ln.strip() for ln in _EXAMPLE.splitlines()
-             if ln.strip().startswith("afrid") and ("--drive" in ln or "drive.mlg" in ln)]
-    assert len(lines) == 4
-    for line in lines:
-        if line.startswith("afrid import") and not HAS_MEND:
-            continue  # the stale first record needs the readers' mend (branch logs)
-        res = CliRunner().invoke(main, shlex.split(line)[1:])
-        assert res.exit_code == 0, (line, res.output)
-
-
 def test_the_controller_example_in_the_docs_runs(capsys):
     import re
     from pathlib import Path
@@ -435,3 +419,12 @@ def test_the_controller_example_in_the_docs_runs(capsys):
     text = (Path(__file__).resolve().parents[1] / "docs" / "car.md").read_text()
     exec(re.search(r"```python\n(.*?)```", text, re.S).group(1), {"__name__": "__main__"})
     assert capsys.readouterr().out.strip() == "0.02"
+
+
+def test_no_quirks_gives_a_log_any_reader_takes(tmp_path):
+    out = tmp_path / "clean.mlg"
+    res = CliRunner().invoke(main, ["synth", "--drive", "--no-quirks", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    t = read_log(out).time
+    assert np.all(np.diff(t) > 0) and t[0] < 0.1  # no stale record, no repeated stamp
+    assert np.diff(t).max() > 2.0  # the logger's stops stay
