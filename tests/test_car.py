@@ -9,8 +9,6 @@ independent step simulation.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -34,7 +32,6 @@ from afrid.simulate import simulate_path
 QUIET = Sensors(lambda_noise=0.0, map_noise=0.0, tps_noise=0.0, rpm_noise=0.0)
 OPEN = EcuConfig(control=SpeeduinoControl(ego=None))
 CLEAN_LOGGER = Logger(stale_first=False, duplicate=0.0)
-HAS_MEND = importlib.util.find_spec("afrid.logs.mend") is not None
 
 
 @pytest.fixture(scope="module")
@@ -341,7 +338,6 @@ def test_afrid_import_gives_back_what_the_logger_sampled(engine, tmp_path, fmt):
                                    err_msg=col)
 
 
-@pytest.mark.skipif(not HAS_MEND, reason="needs the readers' stale-first-record mend (logs)")
 def test_afrid_import_mends_the_stale_record_and_duplicated_stamps(run, tmp_path):
     path = tmp_path / "drive.mlg"
     write_log(run.records, path, "mlg")

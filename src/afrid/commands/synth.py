@@ -32,8 +32,7 @@ _EXAMPLE = examples(
     "afrid synth --drive -o drive.mlg --truth drive.truth.parquet",
     "afrid synth --drive --open-loop --fuel-trim-prbs 3 --seed 2 -o drive.csv",
     "afrid synth --drive --film --format parquet -o drive.parquet",
-    "afrid synth --drive --no-quirks -o clean.mlg",
-    "afrid import clean.mlg --keep MAP,Gego,DFCO -o drive.signals.parquet",
+    "afrid import drive.mlg --keep MAP,Gego,DFCO -o drive.signals.parquet",
 )
 
 #: --drive output formats; the text ones may go to a terminal
