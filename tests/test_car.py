@@ -400,6 +400,8 @@ def test_synth_drive_reads_a_cycle_file(tmp_path):
     (["synth", "--drive", "--cycle", "missing.parquet", "-o", "x.mlg"], 1, "no such file"),
     (["synth", "--drive", "--fuel-trim-prbs", "70", "-o", "x.mlg"], 2, "must be < 50"),
     (["synth", "--drive", "--cycle", "bad.parquet", "-o", "x.mlg"], 1, "bad.parquet: a drive"),
+    (["synth", "--drive", "--max-samples", "5000", "-o", "x.mlg"], 1,
+     "standard: the cycle lasts 720 s, 7,200 model samples, more than the limit of 5,000"),
 ])
 def test_synth_drive_errors(tmp_path, monkeypatch, args, code, match):
     monkeypatch.chdir(tmp_path)

@@ -52,6 +52,7 @@ def synthesize_drive(
     logger: Logger | None = None,
     seed: int = 0,
     cycle_name: str = "standard",
+    max_samples: int | None = None,
 ) -> CarRun:
     """Drive the virtual car through a cycle and log it.
 
@@ -67,6 +68,8 @@ def synthesize_drive(
         Seed of the drive's sensor noise and PRBS phase; the logger uses ``seed + 1``.
     cycle_name
         For the metadata (the cycle file's name).
+    max_samples
+        Refuse a cycle of more model samples (:func:`~afrid.car.cycle.model_rate_cycle`).
 
     Returns
     -------
@@ -83,7 +86,7 @@ def synthesize_drive(
     (True, 9)
     """
     cyc = standard_cycle() if cycle is None else cycle
-    ne, tr = model_rate_cycle(cyc, engine.sample_time, cycle_name)
+    ne, tr = model_rate_cycle(cyc, engine.sample_time, cycle_name, max_samples=max_samples)
     d = drive(engine, ne, tr, ecu=ecu, sensors=sensors, seed=seed)
     logger = logger or Logger()
     records = log_drive(d, logger)

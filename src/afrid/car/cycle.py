@@ -77,7 +77,8 @@ def standard_cycle(step: float = _SHIPPED_STEP) -> pd.DataFrame:
     return pd.DataFrame({"time": t, "ne": ne, "tr": tr})
 
 
-def model_rate_cycle(cycle: pd.DataFrame, sample_time: float, source: str = "cycle"):
+def model_rate_cycle(cycle: pd.DataFrame, sample_time: float, source: str = "cycle", *,
+                     max_samples: int | None = None):
     """The cycle's ``ne`` and ``tr`` at the model samples ``t = kT`` (linear interpolation).
 
     Parameters
@@ -89,6 +90,8 @@ def model_rate_cycle(cycle: pd.DataFrame, sample_time: float, source: str = "cyc
         The engine model's sample time [s].
     source
         Name for messages (the file).
+    max_samples
+        Refuse a cycle longer than this many model samples, before anything is allocated.
 
     Returns
     -------
@@ -99,7 +102,7 @@ def model_rate_cycle(cycle: pd.DataFrame, sample_time: float, source: str = "cyc
     ------
     DataError
         A column is missing, holds NaN, time does not increase, the cycle is shorter than
-        two model samples, or the speed is not positive.
+        two model samples, is longer than ``max_samples``, or the speed is not positive.
     """
     missing = [c for c in CYCLE_COLUMNS if c not in cycle.columns]
     if missing:
@@ -115,7 +118,13 @@ def model_rate_cycle(cycle: pd.DataFrame, sample_time: float, source: str = "cyc
     t = cols["time"]
     if t.size < 2 or np.any(np.diff(t) <= 0):
         raise DataError(f"{source}: column 'time' must increase strictly, with two rows or more")
-    n = int(np.floor((t[-1] - t[0]) / sample_time + 1e-9)) + 1
+    span = float(t[-1] - t[0])
+    if max_samples is not None and span / sample_time >= max_samples:
+        raise DataError(
+            f"{source}: the cycle lasts {span:g} s, {span / sample_time:,.0f} model samples, "
+            f"more than the limit of {max_samples:,}; shorten it or raise --max-samples"
+        )
+    n = int(np.floor(span / sample_time + 1e-9)) + 1
     if n < 2:
         raise DataError(f"{source}: the cycle is shorter than two model samples "
                         f"({sample_time:g} s)")

@@ -42,7 +42,7 @@ _TEXT = ("msl", "csv")
 
 
 def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt, truth,
-           seed, output):
+           seed, max_samples, output):
     """The --drive variant: one library call, then write the log (and the truth)."""
     from pathlib import Path
 
@@ -80,7 +80,7 @@ def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quir
     engine = Engine(network=network, name=name, film=Film() if film else None)
     logger = Logger(stale_first=False, duplicate=0.0) if no_quirks else Logger()
     run = synthesize_drive(engine, cycle, ecu=ecu, logger=logger, seed=seed,
-                           cycle_name=cycle_name)
+                           cycle_name=cycle_name, max_samples=max_samples)
     c = run.meta["contents"]
     info(
         f"{name} through {cycle_name} ({run.meta['cycle']['duration_s']:g} s): "
@@ -178,7 +178,7 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
     """
     if drive:
         _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt,
-               truth, seed, output)
+               truth, seed, max_samples, output)
         return
     for name, value in (("--op", op), ("--excitation", excitation)):
         if value is None:
