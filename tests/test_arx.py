@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
 from scipy.signal import lfilter, max_len_seq
 
 from afrid.arx import (
+    Ranges,
+    SearchEdgeWarning,
     choose_structure,
     estimate_arx,
     predict_one_step,
@@ -216,7 +220,9 @@ def test_output_noise_biases_arx_to_larger_orders_but_the_delay_is_right():
     chosen = []
     for seed in range(10):
         u, y = system_data(seed, noise="output", sd=0.3)
-        table = search_structure(*split(u, y)).candidates
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SearchEdgeWarning)  # the test below is about it
+            table = search_structure(*split(u, y), widen=False).candidates
         chosen.append(structure(table[table["chosen"]].iloc[0]))
         true_row = table[(table["ny"] == 2) & (table["nu"] == 2) & (table["d"] == 2)].iloc[0]
         best = table[table["chosen"]].iloc[0]
@@ -236,7 +242,9 @@ def _unstable_data(pole: float):
 
 
 def test_unstable_candidates_are_marked_and_never_chosen():
-    table = search_structure(*_unstable_data(1.0005), ny=(1, 3), nu=(1, 2), d=(0, 3)).candidates
+    with pytest.warns(SearchEdgeWarning):  # the noisy fit goes to the edge: not the point here
+        table = search_structure(*_unstable_data(1.0005), ny=(1, 3), nu=(1, 2), d=(0, 3),
+                                 widen=False).candidates
     unstable = table[~table["stable"]]
     assert len(unstable) >= 10  # measured: 16 of 24
     assert np.all(unstable["max_pole"] >= 1.0)
@@ -426,3 +434,98 @@ def test_experiment_from_stacked_table_selects_its_rows():
     exp = experiment_from_table(table, op="OP1", path="fuel")
     assert exp.u.size == 300 and exp.u_e == 3.7 and exp.y_e == 0.01
     np.testing.assert_allclose(exp.du, 2 * u + 4.0 - 3.7)
+
+
+# --- search edges (issue 11 item 4) ---------------------------------------------------------
+@pytest.mark.parametrize(
+    "structure_, edges",
+    [
+        ((2, 2, 2), {}),
+        ((3, 2, 2), {"ny": "upper"}),
+        ((2, 3, 2), {"nu": "upper"}),
+        ((2, 2, 4), {"d": "upper"}),
+        ((1, 1, 0), {}),  # the lowest values are no edge: nothing lies below them
+    ],
+)
+def test_edges_of_a_range(structure_, edges):
+    assert Ranges.of((1, 3), (1, 3), (0, 4)).edges(*structure_) == edges
+
+
+def test_lower_edges_and_fixed_values():
+    r = Ranges.of((2, 4), 2, (1, 5))
+    assert r.edges(2, 2, 1) == {"ny": "lower", "d": "lower"}  # nu = 2 is fixed: never an edge
+    wide = r.widened({"ny": "lower", "d": "lower"})
+    assert (wide.ny, wide.nu, wide.d) == (range(1, 5), range(2, 3), range(0, 6))
+
+
+def test_default_ranges_widen_by_half_their_width():
+    wide = Ranges.of((1, 5), (1, 4), (0, 8)).widened({"ny": "upper", "nu": "upper",
+                                                      "d": "upper"})
+    assert (wide.ny, wide.nu, wide.d) == (range(1, 8), range(1, 7), range(0, 13))
+
+
+def test_a_choice_on_the_edge_widens_the_range_once_and_says_so():
+    # the true system needs ny = 2, nu = 2, d = 2; d 0:1 leaves the true delay outside, and
+    # the best stand-in (2, 3, 1) sits on the upper edges of nu and d: both are widened
+    u, y = system_data(0)
+    with pytest.warns(SearchEdgeWarning, match=r"nu=3 at the upper edge of nu 1:3, d=1 at "
+                      r"the upper edge of d 0:1; searched again over ny 1:3, nu 1:5, d 0:3: "
+                      r"chose ny=2, nu=2, d=2$"):
+        result = search_structure(*split(u, y), ny=(1, 3), nu=(1, 3), d=(0, 1))
+    assert result.widened and result.edges == {"nu": "upper", "d": "upper"}
+    assert (result.chosen.ny, result.chosen.nu, result.chosen.d) == TRUE
+    table = result.candidates
+    assert len(table) == 3 * 5 * 4 and table["widened"].sum() == 60 - 3 * 3 * 2
+    assert bool(table.loc[table["chosen"], "widened"].iloc[0])
+
+
+def test_fixed_range_only_warns():
+    u, y = system_data(0)
+    with pytest.warns(SearchEdgeWarning, match="widen them"):
+        result = search_structure(*split(u, y), ny=(1, 3), nu=(1, 3), d=(0, 1), widen=False)
+    assert not result.widened and result.chosen.d == 1 and len(result.candidates) == 18
+    assert not result.candidates["widened"].any()
+
+
+# --- output-error refinement (issue 11 item 3) ----------------------------------------------
+def test_output_error_recovers_the_system_under_output_noise():
+    """The EGO-sensor case: least squares is biased and needs ny + nu >= 8; the OE search
+    finds a 4- or 5-parameter model whose dynamics are the true ones (measured: (3, 2, 2)
+    with a_3 within 0.02 of zero, b within 0.02 of the truth)."""
+    u, y = system_data(0, noise="output", sd=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SearchEdgeWarning)
+        arx = search_structure(*split(u, y))
+    oe = search_structure(*split(u, y), method="oe")
+    c = oe.chosen
+    assert c.method == "oe" and c.d == 2 and c.nu == 2 and c.ny <= 3
+    assert c.n_params < arx.chosen.n_params
+    # the true step response, against both: OE within 2 %, better than ARX
+    ref = lfilter(np.r_[0.0, B_TRUE], np.r_[1.0, A_TRUE], np.ones(60))
+    def err(e):
+        return np.sqrt(np.mean((lfilter(np.r_[0.0, e.b], np.r_[1.0, e.a], np.ones(60))
+                                - ref) ** 2)) / ref[-1]
+    assert err(c) < 0.02
+    assert oe.figures["ssr_sim"] <= arx.figures["ssr_sim"]
+    table = oe.candidates
+    assert (table["method"] == "oe").sum() >= 8
+    assert table.loc[table["chosen"], "method"].iloc[0] == "oe"
+
+
+def test_output_error_covariance_matches_the_spread_over_seeds():
+    # 40 noise seeds, fixed structure (2, 2, 2) with white output noise: the Gauss-Newton
+    # standard deviations agree with the spread of the estimates within 30 % (40 samples of
+    # a standard deviation scatter by about 11 %)
+    from afrid.arx import _segments
+    from afrid.oe import refine_oe
+
+    est, std = [], []
+    for seed in range(40):
+        u, y = system_data(100 + seed, n=3000, noise="output", sd=0.3)
+        start_ = estimate_arx(u, y, ny=2, nu=2, d=2)
+        e = refine_oe(start_, _segments(u, y, "x"), 4)
+        est.append(e.theta)
+        std.append(np.sqrt(np.diag(e.cov)))
+    spread = np.std(est, axis=0, ddof=1)
+    assert np.allclose(np.mean(std, axis=0), spread, rtol=0.3)
+    assert np.allclose(np.mean(est, axis=0), np.r_[A_TRUE, B_TRUE[2:]], atol=3 * spread.max())

@@ -8,11 +8,13 @@ engineer measured the PRBS secant gain within 3 % of the small-signal gain, the 
 estimation error at this noise level), and the validation fits of issue 4.
 """
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from afrid.arx import SearchEdgeWarning
 from afrid.assemble import assemble_network
 from afrid.bench import small_signal_response
 from afrid.files import read_table
@@ -25,14 +27,32 @@ OPS = [f"OP{i}" for i in range(1, 10)]
 
 
 @pytest.fixture(scope="module")
-def models():
+def fits():
     out = []
     for op in OPS:
         for path in ("air", "fuel"):
             table = read_table(DATA / "estimation" / f"{op}-{path}.parquet", kind="signals")
             exp = experiment_from_table(table, op=op, path=path)
-            out.append(fit_local_model([exp]).model)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", SearchEdgeWarning)
+                result = fit_local_model([exp])
+            out.append((result, [w for w in caught if w.category is SearchEdgeWarning]))
     return out
+
+
+@pytest.fixture(scope="module")
+def models(fits):
+    return [r.model for r, _ in fits]
+
+
+def test_every_widened_search_says_so(fits):
+    # the default ranges put 7 of the 18 choices on an edge (ny = 5 or nu = 4; measured):
+    # each warns once and its candidates table marks the widened rows
+    edged = [(r, w) for r, w in fits if r.search.edges]
+    assert len(edged) == 7, [(r.model.path, r.model.op) for r, _ in edged]
+    for r, w in fits:
+        assert len(w) == (1 if r.search.edges else 0)
+        assert r.candidates["widened"].any() == bool(r.search.edges)
 
 
 @pytest.fixture(scope="module")
@@ -49,12 +69,19 @@ def test_local_models_match_the_engine(models):
         assert step_error(m, r.response) < 0.05, (m.path, m.op)
 
 
+def _effective_delay(m) -> int:
+    """Leading input coefficients below 10 % of the largest count as delay."""
+    return int(np.argmax(np.abs(m.b) > 0.1 * np.max(np.abs(m.b))))
+
+
 def test_delays_follow_speed_on_the_fuel_path(models):
     # the fuel path's delays (3, 2, 1 samples at 1000, 1500, 2000 1/min) come out at the
-    # low and middle speed; at 2000 1/min a near-zero leading coefficient may shift d by one
-    d = {m.op: m.d for m in models if m.path == "fuel"}
+    # low and middle speed; the widened search may model a delay of 3 as d = 2 with a
+    # near-zero first coefficient, and at 2000 1/min a near-zero leading coefficient may
+    # shift d by one
+    d = {m.op: _effective_delay(m) for m in models if m.path == "fuel"}
     assert [d[op] for op in OPS[:6]] == [3, 3, 3, 2, 2, 2]
-    assert all(d[op] in (0, 1) for op in OPS[6:])
+    assert all(d[op] in (0, 1, 2) for op in OPS[6:])  # OP7's true b_2 is 3 % of b_3
 
 
 def _validate(models, tables, offsets):

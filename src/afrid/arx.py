@@ -20,8 +20,9 @@ validation data (Eq. 21-22), with the parsimony rule of :func:`choose_structure`
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,9 @@ __all__ = [
     "DEFAULT_REL_TOL",
     "COND_LIMIT",
     "ArxEstimate",
+    "Candidate",
+    "Ranges",
+    "SearchEdgeWarning",
     "SearchResult",
     "regressors",
     "estimate_arx",
@@ -51,7 +55,8 @@ COND_LIMIT = 1e8
 
 _CANDIDATE_COLUMNS = (
     "rank", "ny", "nu", "d", "n_params", "ssr_sim", "ssr_pred", "fit_percent", "max_pole",
-    "stable", "cond", "identifiable", "chosen", "n_est", "n_val", "a", "b",
+    "stable", "cond", "identifiable", "chosen", "n_est", "n_val", "a", "b", "method",
+    "widened",
 )
 
 
@@ -191,6 +196,11 @@ class ArxEstimate:
         Number of regression rows.
     cond : float
         Condition number of the column-scaled regressor matrix.
+    cov : ndarray, shape (ny + nu, ny + nu)
+        Covariance of :attr:`theta`, ``sigma^2 (R^T R)^-1`` (the uncertainty bands of
+        :mod:`afrid.uncertainty` start from it).
+    method : str
+        ``"arx"`` (least squares) or ``"oe"`` (refined on the free-run error, :mod:`afrid.oe`).
     """
 
     a: np.ndarray
@@ -202,6 +212,8 @@ class ArxEstimate:
     ssr: float
     n_est: int
     cond: float
+    cov: np.ndarray
+    method: str = "arx"
 
     @property
     def ny(self) -> int:
@@ -265,7 +277,8 @@ def _from_r(r_aug: np.ndarray, ny: int, nu: int, d: int, n_rows: int) -> ArxEsti
     # diag (R^T R)^-1 = squared row norms of R^-1, one column of R^-1 at a time (a matrix
     # right-hand side goes to a threaded BLAS routine, not worth it for p <= 20)
     rinv = np.column_stack([dtrtrs(rp, col)[0] for col in np.eye(p)])
-    std = np.sqrt(sigma2 * np.sum(rinv * rinv, axis=1))
+    cov = sigma2 * (rinv @ rinv.T)
+    std = np.sqrt(np.diag(cov))
     return ArxEstimate(
         a=theta[:ny].copy(),
         b=np.concatenate((np.zeros(d), theta[ny:])),
@@ -276,6 +289,7 @@ def _from_r(r_aug: np.ndarray, ny: int, nu: int, d: int, n_rows: int) -> ArxEsti
         ssr=ssr,
         n_est=n_rows,
         cond=_scaled_cond(rp),
+        cov=cov,
     )
 
 
@@ -477,6 +491,96 @@ def choose_structure(candidates: pd.DataFrame, *, rel_tol: float = DEFAULT_REL_T
     return admissible.index[order[0]]
 
 
+class SearchEdgeWarning(UserWarning):
+    """The chosen structure lies on the edge of a searched range (the search was widened)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ranges:
+    """The inclusive ranges of a structure search: output order, input order, delay."""
+
+    ny: range
+    nu: range
+    d: range
+
+    @classmethod
+    def of(cls, ny: Any, nu: Any, d: Any) -> Ranges:
+        return cls(ny=_span(ny, "ny", 1), nu=_span(nu, "nu", 1), d=_span(d, "d", 0))
+
+    @property
+    def lag(self) -> int:
+        """Longest lag of the search, ``L = max(ny_max, d_max + nu_max)``."""
+        return max(self.ny[-1], self.d[-1] + self.nu[-1])
+
+    @property
+    def p_max(self) -> int:
+        return self.ny[-1] + self.nu[-1]
+
+    def as_dict(self) -> dict[str, list[int]]:
+        return {k: [getattr(self, k)[0], getattr(self, k)[-1]] for k in ("ny", "nu", "d")}
+
+    def text(self) -> str:
+        return ", ".join(f"{k} {v[0]}:{v[1]}" for k, v in self.as_dict().items())
+
+    def edges(self, ny: int, nu: int, d: int) -> dict[str, str]:
+        """Ranges (not fixed values) whose bound the structure sits on: name -> side.
+
+        A lower bound at the smallest value the quantity can take (``ny = nu = 1``,
+        ``d = 0``) is no edge: there is nothing beyond it to search.
+        """
+        out = {}
+        for name, value, floor in (("ny", ny, 1), ("nu", nu, 1), ("d", d, 0)):
+            r = getattr(self, name)
+            if len(r) < 2:
+                continue
+            if value == r[-1]:
+                out[name] = "upper"
+            elif value == r[0] and r[0] > floor:
+                out[name] = "lower"
+        return out
+
+    def widened(self, edges: Mapping[str, str]) -> Ranges:
+        """These ranges with every edge in ``edges`` moved out by half the range's width
+        (at least 2), once."""
+        new = {}
+        for name, floor in (("ny", 1), ("nu", 1), ("d", 0)):
+            r = getattr(self, name)
+            lo, hi = r[0], r[-1]
+            step = max(2, len(r) // 2)
+            if edges.get(name) == "upper":
+                hi += step
+            elif edges.get(name) == "lower":
+                lo = max(floor, lo - step)
+            new[name] = range(lo, hi + 1)
+        return Ranges(**new)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Candidate:
+    """The figures of one candidate structure of a search (one row of the candidates table)."""
+
+    ny: int
+    nu: int
+    d: int
+    ssr_sim: float
+    ssr_pred: float
+    fit_percent: float
+    cond: float
+    identifiable: bool
+    a: np.ndarray
+    b: np.ndarray
+    max_pole: float = math.nan
+    method: str = "arx"
+
+    @property
+    def n_params(self) -> int:
+        return self.ny + self.nu
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.identifiable and self.max_pole < 1.0)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SearchResult:
     """Outcome of :func:`search_structure`.
@@ -489,11 +593,69 @@ class SearchResult:
         Its validation figures: ``ssr_sim``, ``ssr_pred``, ``fit_percent``, ``n_val``.
     candidates : DataFrame
         One row per candidate, sorted by ``ssr_sim`` (see ``docs/identification.md``).
+    ranges : Ranges
+        The ranges of the search that chose (the widened ones after a widening).
+    requested : Ranges
+        The ranges asked for.
+    edges : dict
+        The ranges the first search's choice sat on the edge of (empty: none).
     """
 
     chosen: ArxEstimate
     figures: Mapping[str, Any]
     candidates: pd.DataFrame
+    ranges: Ranges | None = None
+    requested: Ranges | None = None
+    edges: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def widened(self) -> bool:
+        return self.ranges is not None and self.ranges != self.requested
+
+
+@dataclass(frozen=True)
+class _SearchData:
+    """Everything the candidates of one search share: the records and the R factors."""
+
+    est: list[tuple[np.ndarray, np.ndarray]]
+    val: list[tuple[np.ndarray, np.ndarray]]
+    ranges: Ranges
+    r_est: np.ndarray  # R of [-y lags 1..ny_max, u lags 1..d_max+nu_max, y] (estimation)
+    r_val: np.ndarray  # the same for the validation lags (one-step SSR)
+    n_est: int
+    n_val: int
+    val_ss: float  # sum of squares of the validation target about its mean
+
+    def columns(self, ny: int, d: int) -> np.ndarray:
+        """Columns ``[y lags 1..ny, u lags d+1..d+nu_max, y]`` of the R factors."""
+        n_ylag, nu_max = self.ranges.ny[-1], self.ranges.nu[-1]
+        return np.r_[0:ny, n_ylag + d : n_ylag + d + nu_max, self.r_est.shape[1] - 1]
+
+
+def _search_data(est, val, ranges: Ranges) -> _SearchData:
+    """The lag matrices of every record and their R factors, with the length checks."""
+    lag, n_y, n_u = ranges.lag, ranges.ny[-1], ranges.d[-1] + ranges.nu[-1]
+    largest = f"the largest structure (ny={n_y}, nu={ranges.nu[-1]}, d={ranges.d[-1]})"
+    yl, ul, t = _lag_matrices(est, n_y, n_u, lag)
+    if t.size <= ranges.p_max:
+        raise _too_few(t.size, ranges.p_max, lag, largest)
+    ylv, ulv, tv = _lag_matrices(val, n_y, n_u, lag)
+    if tv.size == 0:
+        longest = max((s[1].size for s in val), default=0)
+        raise IdentificationError(
+            f"too few validation samples: {largest} takes {lag} samples of initial conditions, "
+            f"the longest validation record has {longest}; give longer validation data or "
+            "smaller orders / delays"
+        )
+    # One QR of every lag at once: ||y - phi_S theta|| = ||r_y - R_S theta|| for any column
+    # subset S, so each (ny, d) group is then a QR of a small slice of R, not of the data;
+    # the same identity gives every candidate's one-step validation SSR from r_val.
+    return _SearchData(
+        est=est, val=val, ranges=ranges,
+        r_est=_r_factor(np.concatenate((yl, ul, t[:, None]), axis=1)),
+        r_val=_r_factor(np.concatenate((ylv, ulv, tv[:, None]), axis=1)),
+        n_est=int(t.size), n_val=int(tv.size), val_ss=float(np.sum((tv - tv.mean()) ** 2)),
+    )
 
 
 def _sim_figures(
@@ -528,6 +690,97 @@ def _max_pole_moduli(a_list: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+def _group_candidates(data: _SearchData, ny: int, d: int) -> list[Candidate]:
+    """The candidates ``(ny, 1.., d)`` of one ``(ny, d)`` group: prefixes of one small QR."""
+    cols = data.columns(ny, d)
+    r_aug = np.linalg.qr(data.r_est[:, cols], mode="r")
+    rv = data.r_val[:, cols]
+    last = r_aug.shape[1] - 1
+    out = []
+    for nu in data.ranges.nu:
+        p = ny + nu
+        cond = _scaled_cond(r_aug[:p, :p])
+        if cond <= COND_LIMIT:
+            # LAPACK's triangular solve directly: the scipy wrapper costs more than the
+            # 9 x 9 solve itself, 180 times per search
+            theta = dtrtrs(r_aug[:p, :p], r_aug[:p, last])[0]
+            a, b = theta[:ny], np.concatenate((np.zeros(d), theta[ny:]))
+            res = rv[:, -1] - rv[:, :p] @ theta
+            ssr_sim, fit = _sim_figures(a, b, data.val, data.ranges.lag, data.val_ss)
+            out.append(Candidate(ny=ny, nu=nu, d=d, ssr_sim=ssr_sim, ssr_pred=float(res @ res),
+                                 fit_percent=fit, cond=cond, identifiable=True, a=a, b=b))
+        else:
+            out.append(Candidate(
+                ny=ny, nu=nu, d=d, ssr_sim=math.nan, ssr_pred=math.nan, fit_percent=math.nan,
+                cond=cond, identifiable=False, a=np.full(ny, np.nan),
+                b=np.concatenate((np.zeros(d), np.full(nu, np.nan))),
+            ))
+    return out
+
+
+def _all_candidates(data: _SearchData) -> list[Candidate]:
+    """Every candidate of the ranges, with its largest pole modulus."""
+    cands = [c for ny in data.ranges.ny for d in data.ranges.d
+             for c in _group_candidates(data, ny, d)]
+    poles = _max_pole_moduli([np.nan_to_num(c.a) for c in cands])
+    return [replace(c, max_pole=float(p) if c.identifiable else math.nan)
+            for c, p in zip(cands, poles, strict=True)]
+
+
+def _candidate_table(cands: Sequence[Candidate], data: _SearchData, requested: Ranges
+                     ) -> pd.DataFrame:
+    """The candidates table (docs/identification.md), unsorted, ``chosen`` all False."""
+    table = pd.DataFrame({
+        "ny": [c.ny for c in cands], "nu": [c.nu for c in cands], "d": [c.d for c in cands],
+        "n_params": [c.n_params for c in cands], "ssr_sim": [c.ssr_sim for c in cands],
+        "ssr_pred": [c.ssr_pred for c in cands], "fit_percent": [c.fit_percent for c in cands],
+        "max_pole": [c.max_pole for c in cands], "stable": [c.stable for c in cands],
+        "cond": [c.cond for c in cands], "identifiable": [c.identifiable for c in cands],
+        "chosen": False, "n_est": data.n_est, "n_val": data.n_val,
+        "a": [c.a.tolist() for c in cands], "b": [c.b.tolist() for c in cands],
+        "method": [c.method for c in cands],
+        "widened": [not (c.ny in requested.ny and c.nu in requested.nu and c.d in requested.d)
+                    for c in cands],
+    })
+    return table
+
+
+def _ranked(table: pd.DataFrame, pick: int) -> pd.DataFrame:
+    table = table.copy()
+    table.loc[pick, "chosen"] = True
+    table = table.sort_values(["ssr_sim", "n_params"], kind="stable", na_position="last")
+    table.insert(0, "rank", np.arange(1, len(table) + 1))
+    table = table.reset_index(drop=True)[list(_CANDIDATE_COLUMNS)]
+    for col in ("rank", "ny", "nu", "d", "n_params", "n_est", "n_val"):
+        table[col] = table[col].astype("int64")
+    return table
+
+
+def _search_once(est, val, ranges: Ranges, requested: Ranges, rel_tol: float,
+                 refine: Any = None) -> SearchResult:
+    """One search over ``ranges``: candidates, (optional refinement), the choice."""
+    data = _search_data(est, val, ranges)
+    cands = _all_candidates(data)
+    table = _candidate_table(cands, data, requested)
+    eligible = table
+    if refine is not None:
+        table = refine(data, cands, table)
+        eligible = table[table["method"] != "arx"]
+    pick = choose_structure(eligible, rel_tol=rel_tol)
+    row = table.loc[pick]
+    ny, nu, d = int(row["ny"]), int(row["nu"]), int(row["d"])
+    if row["method"] == "arx":
+        r_aug = np.linalg.qr(data.r_est[:, data.columns(ny, d)], mode="r")
+        chosen = _from_r(r_aug, ny, nu, d, data.n_est)
+    else:
+        chosen = row["estimate"]
+    table = _ranked(table, pick)
+    figures = {"ssr_sim": float(row["ssr_sim"]), "ssr_pred": float(row["ssr_pred"]),
+               "fit_percent": float(row["fit_percent"]), "n_val": data.n_val}
+    return SearchResult(chosen=chosen, figures=figures, candidates=table, ranges=ranges,
+                        requested=requested)
+
+
 def search_structure(
     u_est: Any,
     y_est: Any,
@@ -538,6 +791,8 @@ def search_structure(
     nu: int | tuple[int, int] = (1, 4),
     d: int | tuple[int, int] = (0, 8),
     rel_tol: float = DEFAULT_REL_TOL,
+    widen: bool = True,
+    method: str = "arx",
 ) -> SearchResult:
     """Fit every structure in the ranges, simulate each free-run on validation data, choose.
 
@@ -550,6 +805,16 @@ def search_structure(
     comparable. With single values (a fixed structure), ``L`` is that structure's lag and every
     sample whose regressors exist is used. The structure is chosen by
     :func:`choose_structure`.
+
+    When the chosen structure sits on the edge of a range (``ny`` or ``nu`` at its upper
+    bound, ``d`` at either bound; fixed values are never edges), a :class:`SearchEdgeWarning`
+    is issued and, with ``widen``, the edge is moved out once by half the range's width (at
+    least 2) and the search repeated; the candidates table then holds the widened search, with
+    ``widened`` marking the rows outside the requested ranges.
+
+    With ``method="oe"`` a shortlist of the least-squares candidates is refined on the
+    free-run error (:func:`afrid.oe.refine_candidates`) and the choice is made among them by
+    the same rule.
 
     Cost: one QR of every lag at once, ``[-y(k-1..k-ny_max), u(k-1..k-d_max-nu_max), y(k)]
     = Q R``. Since ``||y - phi_S theta|| = ||r_y - R_S theta||`` for any column subset ``S``,
@@ -568,6 +833,10 @@ def search_structure(
         Inclusive ranges (or fixed values) of the orders (``>= 1``) and the delay (``>= 0``).
     rel_tol : float
         Margin of the parsimony rule.
+    widen : bool
+        Widen a range once when the choice sits on its edge (``False``: only warn).
+    method : {"arx", "oe"}
+        Least squares, or output-error refinement of a shortlist.
 
     Returns
     -------
@@ -581,89 +850,42 @@ def search_structure(
     DataError
         NaN or infinite values in the records.
     """
-    ny_r, nu_r, d_r = _span(ny, "ny", 1), _span(nu, "nu", 1), _span(d, "d", 0)
+    if method not in ("arx", "oe"):
+        raise ValueError(f"method must be 'arx' or 'oe', got {method!r}")
+    requested = Ranges.of(ny, nu, d)
     est = _segments(u_est, y_est, "estimation data")
     val = _segments(u_val, y_val, "validation data")
     _check_excited(est)
-    nu_max = nu_r[-1]
-    lag = max(ny_r[-1], d_r[-1] + nu_max)
-    p_max = ny_r[-1] + nu_max
-    largest = f"the largest structure (ny={ny_r[-1]}, nu={nu_max}, d={d_r[-1]})"
-    yl, ul, t = _lag_matrices(est, ny_r[-1], d_r[-1] + nu_max, lag)
-    if t.size <= p_max:
-        raise _too_few(t.size, p_max, lag, largest)
-    ylv, ulv, tv = _lag_matrices(val, ny_r[-1], d_r[-1] + nu_max, lag)
-    if tv.size == 0:
-        longest = max((s[1].size for s in val), default=0)
-        raise IdentificationError(
-            f"too few validation samples: {largest} takes {lag} samples of initial conditions, "
-            f"the longest validation record has {longest}; give longer validation data or "
-            "smaller orders / delays"
-        )
-    tv_ss = float(np.sum((tv - tv.mean()) ** 2))
-    # the same identity gives every candidate's one-step validation SSR from a small R
-    rv_full = _r_factor(np.concatenate((ylv, ulv, tv[:, None]), axis=1))
+    refine = None
+    if method == "oe":
+        from .oe import refine_candidates
 
-    rows: dict[str, list[Any]] = {c: [] for c in _CANDIDATE_COLUMNS if c not in ("rank",)}
-    # One QR of every lag at once: ||y - phi_S theta|| = ||r_y - R_S theta|| for any column
-    # subset S, so each (ny, d) group is then a QR of a small slice of R, not of the data.
-    n_ylag = ny_r[-1]
-    r_full = _r_factor(np.concatenate((yl, ul, t[:, None]), axis=1))
-    last_full = r_full.shape[1] - 1
-    r_factors: dict[tuple[int, int], np.ndarray] = {}
-    a_list: list[np.ndarray] = []
-    for ny_ in ny_r:
-        for d_ in d_r:
-            cols = ny_ + nu_max
-            pick_cols = np.r_[0:ny_, n_ylag + d_ : n_ylag + d_ + nu_max, last_full]
-            r_aug = np.linalg.qr(r_full[:, pick_cols], mode="r")
-            r_factors[(ny_, d_)] = r_aug
-            rv = rv_full[:, pick_cols]
-            for nu_ in nu_r:
-                p = ny_ + nu_
-                cond = _scaled_cond(r_aug[:p, :p])
-                ident = cond <= COND_LIMIT
-                if ident:
-                    # LAPACK's triangular solve directly: the scipy wrapper costs more than
-                    # the 9 x 9 solve itself, 180 times per search
-                    theta = dtrtrs(r_aug[:p, :p], r_aug[:p, cols])[0]
-                    a = theta[:ny_]
-                    b = np.concatenate((np.zeros(d_), theta[ny_:]))
-                    res = rv[:, -1] - rv[:, :p] @ theta
-                    ssr_pred = float(res @ res)
-                    ssr_sim, fit = _sim_figures(a, b, val, lag, tv_ss)
-                else:
-                    a = np.full(ny_, np.nan)
-                    b = np.concatenate((np.zeros(d_), np.full(nu_, np.nan)))
-                    ssr_sim = ssr_pred = fit = math.nan
-                a_list.append(a)
-                for key, value in (
-                    ("ny", ny_), ("nu", nu_), ("d", d_), ("n_params", p), ("ssr_sim", ssr_sim),
-                    ("ssr_pred", ssr_pred), ("fit_percent", fit), ("cond", cond),
-                    ("identifiable", ident), ("n_est", t.size), ("n_val", tv.size),
-                    ("a", a.tolist()), ("b", b.tolist()),
-                ):
-                    rows[key].append(value)
-    finite = [np.nan_to_num(a) for a in a_list]
-    poles = _max_pole_moduli(finite)
-    ident_arr = np.asarray(rows["identifiable"], dtype=bool)
-    rows["max_pole"] = np.where(ident_arr, poles, np.nan).tolist()
-    rows["stable"] = (ident_arr & (poles < 1.0)).tolist()
-    rows["chosen"] = [False] * len(a_list)
-    table = pd.DataFrame(rows)
-    pick = choose_structure(table, rel_tol=rel_tol)
-    table.loc[pick, "chosen"] = True
-    table = table.sort_values(["ssr_sim", "n_params"], kind="stable", na_position="last")
-    table.insert(0, "rank", np.arange(1, len(table) + 1))
-    table = table.reset_index(drop=True)[list(_CANDIDATE_COLUMNS)]
-    for col in ("rank", "ny", "nu", "d", "n_params", "n_est", "n_val"):
-        table[col] = table[col].astype("int64")
-
-    row = table[table["chosen"]].iloc[0]
-    ny_c, nu_c, d_c = int(row["ny"]), int(row["nu"]), int(row["d"])
-    chosen = _from_r(r_factors[(ny_c, d_c)], ny_c, nu_c, d_c, t.size)
-    figures = {
-        "ssr_sim": float(row["ssr_sim"]), "ssr_pred": float(row["ssr_pred"]),
-        "fit_percent": float(row["fit_percent"]), "n_val": int(tv.size),
-    }
-    return SearchResult(chosen=chosen, figures=figures, candidates=table)
+        refine = refine_candidates
+    result = _search_once(est, val, requested, requested, rel_tol, refine)
+    c = result.chosen
+    edges = requested.edges(c.ny, c.nu, c.d)
+    if not edges:
+        return result
+    where = ", ".join(f"{k}={getattr(c, k)} at the {side} edge of {k} "
+                      f"{getattr(requested, k)[0]}:{getattr(requested, k)[-1]}"
+                      for k, side in edges.items())
+    if not widen:
+        warnings.warn(f"the chosen structure has {where}; the best structure may lie outside "
+                      "the ranges: widen them (or drop --fixed-range)", SearchEdgeWarning,
+                      stacklevel=2)
+        return replace(result, edges=dict(edges))
+    wider = requested.widened(edges)
+    try:
+        second = _search_once(est, val, wider, requested, rel_tol, refine)
+    except IdentificationError as exc:
+        warnings.warn(f"the chosen structure has {where}; widening to {wider.text()} failed "
+                      f"({exc}); kept the first search", SearchEdgeWarning, stacklevel=2)
+        return replace(result, edges=dict(edges))
+    c2 = second.chosen
+    still = wider.edges(c2.ny, c2.nu, c2.d)
+    note = (f"; ny={c2.ny}, nu={c2.nu}, d={c2.d} is still on an edge: give wider ranges"
+            if still else "")
+    warnings.warn(f"the chosen structure has {where}; searched again over {wider.text()}: "
+                  f"chose ny={c2.ny}, nu={c2.nu}, d={c2.d}{note}", SearchEdgeWarning,
+                  stacklevel=2)
+    return replace(second, edges=dict(edges))

@@ -8,6 +8,7 @@ structure search of :mod:`afrid.arx` on the arrays.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,11 +16,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .arx import DEFAULT_REL_TOL, search_structure
+from .arx import DEFAULT_REL_TOL, SearchResult, search_structure
 from .errors import DataError, IdentificationError, SchemaError
 from .files import Table
 from .model import LocalARX
 from .paths import path_spec
+from .preprocess import antialias_filter, prefilter
+from .resid import input_records, model_residuals, residual_test
 from .validators import check_sample_time, finite, same_time, time_step
 
 __all__ = ["Experiment", "FitResult", "experiment_from_table", "fit_local_model"]
@@ -44,6 +47,7 @@ class Experiment:
     sample_time: float
     source: str = "<memory>"
     steady: Mapping[str, Any] = field(default_factory=dict)
+    prefilter: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         path_spec(self.path)
@@ -56,6 +60,12 @@ class Experiment:
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "y", y)
         object.__setattr__(self, "steady", dict(self.steady))
+        if self.prefilter is not None:
+            taps = np.array(self.prefilter, dtype=float).reshape(-1)
+            if taps.size % 2 == 0 or not math.isclose(taps.sum(), 1.0, rel_tol=1e-9):
+                raise ValueError("prefilter must be odd-length FIR taps with a DC gain of 1")
+            taps.setflags(write=False)
+            object.__setattr__(self, "prefilter", taps)
 
     @property
     def du(self) -> np.ndarray:
@@ -64,6 +74,18 @@ class Experiment:
     @property
     def dy(self) -> np.ndarray:
         return self.y - self.y_e
+
+    @property
+    def du_seen(self) -> np.ndarray:
+        """The input deviation as the identification sees it: through :attr:`prefilter`.
+
+        The measured output went through the anti-alias filter, the held command did not;
+        the model-rate counterpart of that filter applied to the command puts both through
+        the same filter (docs/identification.md, "Consistent prefiltering").
+        """
+        if self.prefilter is None:
+            return self.du
+        return prefilter(self.du, self.prefilter)
 
 
 def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
@@ -130,16 +152,112 @@ def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
         op=op, path=path, u=frame[u_col].to_numpy(dtype=float),
         y=frame[y_col].to_numpy(dtype=float), u_e=values[spec.u_key], y_e=values[spec.y_key],
         ne_e=values["ne_e"], tr_e=values["tr_e"], sample_time=ts, source=src, steady=steady,
+        prefilter=_output_filter(table, ts),
     )
+
+
+def _output_filter(table: Table, sample_time: float) -> np.ndarray | None:
+    """Model-rate taps of the anti-alias filter the table's measured channels went through.
+
+    ``None`` when the metadata does not describe one (a table not made by
+    ``afrid preprocess``): its output is then taken as unfiltered.
+    """
+    desc = (table.meta.get("preprocess") or {}).get("filter")
+    if not isinstance(desc, Mapping):
+        return None
+    try:
+        filt = antialias_filter(
+            float(desc["rate"]), sample_time, f_pass=float(desc["f_pass"]),
+            f_stop=float(desc["f_stop"]),
+            attenuation_db=float(desc.get("design_attenuation_db", 60.0)),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SchemaError(
+            f"{table.source}: the metadata's preprocess.filter is incomplete ({exc}); "
+            "preprocess the raw log again with afrid preprocess"
+        ) from None
+    return filt.model_rate_taps()
 
 
 @dataclass(frozen=True, kw_only=True)
 class FitResult:
-    """The identified local model and the table of every candidate structure."""
+    """The identified local model, the table of every candidate structure, the search."""
 
     model: LocalARX
     candidates: pd.DataFrame
     figures: Mapping[str, Any]
+    search: SearchResult | None = None
+
+
+@dataclass(frozen=True)
+class _Records:
+    """Estimation and validation records in deviation variables, as the search sees them."""
+
+    est_u: list[np.ndarray]
+    est_y: list[np.ndarray]
+    val_u: list[np.ndarray]
+    val_y: list[np.ndarray]
+
+
+def _check_roles(data: list[Experiment], val_list: list[Experiment]) -> None:
+    """Every experiment of one operating point, path and sample time."""
+    first = data[0]
+    roles = [("estimation", e) for e in data[1:]] + [("validation", e) for e in val_list]
+    for role, e in roles:
+        if (e.op, e.path) != (first.op, first.path):
+            raise IdentificationError(
+                f"{e.source}: the {role} experiment is {e.op}/{e.path}, the model is "
+                f"{first.op}/{first.path}; give experiments of one operating point and path"
+            )
+        if not same_time(e.sample_time, first.sample_time):
+            raise IdentificationError(
+                f"{e.source}: sample time {e.sample_time:g} s differs from {first.source} "
+                f"({first.sample_time:g} s); preprocess every record to one sample time"
+            )
+
+
+def _records(data: list[Experiment], val: list[Experiment] | None, val_fraction: float,
+             prefilter: bool) -> _Records:
+    """Split (or take the separate validation data) and choose the input the fit sees."""
+    def seen(e: Experiment) -> np.ndarray:
+        return e.du_seen if prefilter else e.du
+
+    if val is None:
+        if not 0.0 < float(val_fraction) < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction!r}")
+        cuts = [e.u.size - int(round(val_fraction * e.u.size)) for e in data]
+        return _Records(
+            est_u=[seen(e)[:c] for e, c in zip(data, cuts, strict=True)],
+            est_y=[e.dy[:c] for e, c in zip(data, cuts, strict=True)],
+            val_u=[seen(e)[c:] for e, c in zip(data, cuts, strict=True)],
+            val_y=[e.dy[c:] for e, c in zip(data, cuts, strict=True)],
+        )
+    if not val:
+        raise ValueError("val must hold at least one experiment when given")
+    return _Records(est_u=[seen(e) for e in data], est_y=[e.dy for e in data],
+                    val_u=[seen(e) for e in val], val_y=[e.dy for e in val])
+
+
+def _quality(result: SearchResult, rec: _Records) -> dict[str, Any]:
+    """The model's quality figures: validation fit, LS statistics, residual tests."""
+    est = result.chosen
+    start = result.ranges.lag if result.ranges is not None else max(est.ny, est.b.size)
+    e = model_residuals(est.a, est.b, rec.val_u, rec.val_y, start=start, method=est.method)
+    test = residual_test(e, input_records(rec.val_u, start))
+    return {
+        "ssr_sim": result.figures["ssr_sim"],
+        "fit_percent": result.figures["fit_percent"],
+        "n_est": est.n_est,
+        "n_val": result.figures["n_val"],
+        "a_std": est.a_std.tolist(),
+        "b_std": est.b_std.tolist(),
+        "cond": est.cond,
+        "ssr_pred": result.figures["ssr_pred"],
+        "sigma2": est.sigma2,
+        "cov": est.cov.reshape(-1).tolist(),
+        "method": est.method,
+        **test.quality(),
+    }
 
 
 def fit_local_model(
@@ -151,6 +269,9 @@ def fit_local_model(
     nu: int | tuple[int, int] = (1, 4),
     d: int | tuple[int, int] = (0, 8),
     rel_tol: float = DEFAULT_REL_TOL,
+    prefilter: bool = True,
+    method: str = "arx",
+    widen: bool = True,
 ) -> FitResult:
     """Identify the local ARX model of one path at one operating point.
 
@@ -168,14 +289,19 @@ def fit_local_model(
         Validation experiments of the same operating point and path.
     val_fraction : float
         Share of each record used for validation when ``val`` is not given, in (0, 1).
-    ny, nu, d, rel_tol
-        As :func:`search_structure`.
+    ny, nu, d, rel_tol, method, widen
+        As :func:`afrid.arx.search_structure`.
+    prefilter : bool
+        Let the fit see the command through the model-rate counterpart of the anti-alias
+        filter the output went through (:attr:`Experiment.du_seen`; default). ``False``: the
+        held command as it is (the method before issue 11).
 
     Returns
     -------
     FitResult
         ``model`` (quality: ``ssr_sim``, ``fit_percent``, ``n_est``, ``n_val``, ``a_std``,
-        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``), ``candidates``, ``figures``.
+        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``, ``cov``, ``method`` and the residual
+        tests ``resid_*``, :mod:`afrid.resid`), ``candidates``, ``figures``, ``search``.
 
     Raises
     ------
@@ -188,37 +314,12 @@ def fit_local_model(
         raise ValueError("data must hold at least one experiment")
     first = data[0]
     val_list = list(val) if val is not None else []
-    roles = [("estimation", e) for e in data[1:]] + [("validation", e) for e in val_list]
-    for role, e in roles:
-        if (e.op, e.path) != (first.op, first.path):
-            raise IdentificationError(
-                f"{e.source}: the {role} experiment is {e.op}/{e.path}, the model is "
-                f"{first.op}/{first.path}; give experiments of one operating point and path"
-            )
-        if not same_time(e.sample_time, first.sample_time):
-            raise IdentificationError(
-                f"{e.source}: sample time {e.sample_time:g} s differs from {first.source} "
-                f"({first.sample_time:g} s); preprocess every record to one sample time"
-            )
-    if val is None:
-        if not 0.0 < float(val_fraction) < 1.0:
-            raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction!r}")
-        est_u, est_y, val_u, val_y = [], [], [], []
-        for e in data:
-            n_val = int(round(val_fraction * e.u.size))
-            cut = e.u.size - n_val
-            est_u.append(e.du[:cut])
-            est_y.append(e.dy[:cut])
-            val_u.append(e.du[cut:])
-            val_y.append(e.dy[cut:])
-    else:
-        if not val_list:
-            raise ValueError("val must hold at least one experiment when given")
-        est_u, est_y = [e.du for e in data], [e.dy for e in data]
-        val_u, val_y = [e.du for e in val_list], [e.dy for e in val_list]
+    _check_roles(data, val_list)
+    rec = _records(data, None if val is None else val_list, val_fraction, prefilter)
     try:
         result = search_structure(
-            est_u, est_y, val_u, val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol
+            rec.est_u, rec.est_y, rec.val_u, rec.val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol,
+            method=method, widen=widen,
         )
     except (IdentificationError, DataError) as exc:
         spec = path_spec(first.path)
@@ -228,21 +329,12 @@ def fit_local_model(
             f"{spec.output!r}): {exc}"
         ) from exc
     est = result.chosen
-    quality = {
-        "ssr_sim": result.figures["ssr_sim"],
-        "fit_percent": result.figures["fit_percent"],
-        "n_est": est.n_est,
-        "n_val": result.figures["n_val"],
-        "a_std": est.a_std.tolist(),
-        "b_std": est.b_std.tolist(),
-        "cond": est.cond,
-        "ssr_pred": result.figures["ssr_pred"],
-        "sigma2": est.sigma2,
-    }
     model = LocalARX(
         a=est.a, b=est.b, d=est.d,
         u_e=float(np.mean([e.u_e for e in data])), y_e=float(np.mean([e.y_e for e in data])),
         ne_e=float(np.mean([e.ne_e for e in data])), tr_e=float(np.mean([e.tr_e for e in data])),
-        op=first.op, path=first.path, sample_time=first.sample_time, quality=quality,
+        op=first.op, path=first.path, sample_time=first.sample_time,
+        quality=_quality(result, rec),
     )
-    return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures))
+    return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures),
+                     search=result)

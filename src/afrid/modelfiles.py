@@ -51,13 +51,18 @@ def _quality_column(name: str, values: list[Any]) -> pa.Array:
                         type=pa.list_(pa.float64()))
     if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in present):
         return pa.array([None if v is None else int(v) for v in values], type=pa.int64())
+    # a residual test's pass / fail and the estimation method (afrid.resid, afrid.oe)
+    if all(isinstance(v, (bool, np.bool_)) for v in present):
+        return pa.array([None if v is None else bool(v) for v in values], type=pa.bool_())
+    if all(isinstance(v, str) for v in present):
+        return pa.array(values, type=pa.string())
     try:
         return pa.array([None if v is None else float(finite(v, name, error=ModelError))
                          for v in values], type=pa.float64())
     except ModelError as exc:
         raise ModelError(
-            f"quality figure {name!r} must be finite numbers, whole numbers or lists of numbers "
-            f"({exc})"
+            f"quality figure {name!r} must be finite numbers, whole numbers, lists of numbers, "
+            f"booleans or text ({exc})"
         ) from None
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "AntiAliasFilter",
     "Preprocessed",
     "antialias_filter",
+    "prefilter",
     "downsample_measured",
     "downsample_held",
     "steady_window",
@@ -53,6 +54,8 @@ MA_E_RANGE = (0.01, 1.0)
 MEASURED = ("ne", "lambda", "maf")
 HELD = ("tr", "fp")
 MIN_STOPBAND_DB = 40.0
+#: half length (model samples) of the model-rate counterpart of the anti-alias filter
+PREFILTER_HALF_WIDTH = 30
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,18 @@ class AntiAliasFilter:
         _, h = freqz(self.taps, worN=f, fs=self.rate)
         return 20.0 * np.log10(np.maximum(np.abs(h), 1e-300))
 
+    def model_rate_taps(self, half_width: int = PREFILTER_HALF_WIDTH) -> np.ndarray:
+        """The same filter acting on sequences at the model rate (odd length, centred).
+
+        ``l_j = sum_n h_n w(j - n / M) sinc(j - n / M)``: the band-limited (Kaiser-windowed
+        sinc) resampling of the raw-rate impulse response ``h`` at the model sample times, so
+        ``L(e^(j 2 pi f T)) = H(f)`` below the model's Nyquist frequency; normalised to a DC
+        gain of exactly 1. Applied to a held command at the model rate it is the filter the
+        measured channels went through (docs/preprocess.md, "Consistent prefiltering").
+        """
+        return _model_rate_taps(self.rate, self.sample_time, self.f_pass, self.f_stop,
+                                self.attenuation_db, int(half_width))
+
     def describe(self) -> dict[str, Any]:
         return {
             "type": "linear-phase FIR (Kaiser window), applied centred (zero phase)",
@@ -102,6 +117,38 @@ def _design(rate: float, sample_time: float, f_pass: float, f_stop: float,
     taps = firwin(numtaps, 0.5 * (f_pass + f_stop), window=("kaiser", beta), fs=rate)
     taps.setflags(write=False)
     return taps
+
+
+@lru_cache(maxsize=16)
+def _model_rate_taps(rate: float, sample_time: float, f_pass: float, f_stop: float,
+                     attenuation: float, half_width: int) -> np.ndarray:
+    h = _design(rate, sample_time, f_pass, f_stop, attenuation)
+    m = _factor(rate, sample_time)
+    half = (h.size - 1) // 2
+    x = np.arange(-half_width, half_width + 1)[:, None] - np.arange(-half, half + 1)[None] / m
+    span = half_width + half / m + 1.0
+    # Kaiser window evaluated at the offsets x (beta 8, as the bench's interpolation kernel)
+    beta = 8.0
+    w = np.i0(beta * np.sqrt(np.clip(1.0 - (x / span) ** 2, 0.0, 1.0))) / np.i0(beta)
+    taps = (np.sinc(x) * w) @ h
+    taps /= taps.sum()
+    taps.setflags(write=False)
+    return taps
+
+
+def prefilter(x: np.ndarray, taps: np.ndarray) -> np.ndarray:
+    """``x`` (model rate) through the centred FIR ``taps``, ends extended with the end values.
+
+    The zero-phase counterpart at the model rate of the anti-alias filter of the measured
+    channels (:meth:`AntiAliasFilter.model_rate_taps`); a record's steady lead and held end
+    do not ring.
+    """
+    x = np.asarray(x, dtype=float)
+    half = (taps.size - 1) // 2
+    if x.size == 0:
+        return x.copy()
+    xp = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1])))
+    return np.convolve(xp, taps, mode="valid")
 
 
 def antialias_filter(

@@ -1,0 +1,166 @@
+"""Output-error refinement of ARX estimates (``afrid fit --method oe``, MATLAB's ``oe``).
+
+Least squares minimises the one-step prediction error; with white noise on the *measured
+output* (the EGO sensor) that estimate is biased, and a model meant for simulation is better
+judged by its free-run error. Starting from the ARX estimate, :func:`refine_oe` minimises the
+free-run simulation error on the estimation records,
+
+    V(theta) = sum_k (y(k) - ys(k, theta))^2,   ys = B(q) / A(q) u   (from measured initial
+                                                                   conditions, as the search)
+
+with :func:`scipy.optimize.least_squares` (Levenberg-Marquardt) and the exact Jacobian:
+``d ys(k) / d a_i = -ys(k-i) / A(q)`` and ``d ys(k) / d b_j = u(k-j) / A(q)``, one
+:func:`scipy.signal.lfilter` call per parameter. The covariance is the Gauss-Newton one,
+``sigma^2 (J^T J)^-1`` with ``sigma^2 = V / (n - p)``. docs/identification.md says when it
+helps and what it costs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.signal import lfilter, lfiltic
+
+from .arx import ArxEstimate, Candidate, _scaled_cond, _sim_figures
+
+__all__ = ["refine_oe", "refine_candidates", "SHORTLIST"]
+
+#: how many of the best least-squares candidates the OE search refines (plus the best of
+#: every parameter count, which the parsimony rule may prefer)
+SHORTLIST = 8
+_MAX_NFEV = 20
+
+
+def _free_run_and_jacobian(theta: np.ndarray, ny: int, d: int,
+                           segs: list[tuple[np.ndarray, np.ndarray]], start: int
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals ``y - ys`` over every record (``k >= start``) and their Jacobian."""
+    a, bn = theta[:ny], theta[ny:]
+    nu = bn.size
+    den = np.concatenate(([1.0], a))
+    res, jac = [], []
+    for u, y in segs:
+        n = y.size
+        if n <= start:
+            continue
+        ys = y.copy()
+        # the recursion from the measured initial conditions, as arx.simulate_free_run
+        num = np.concatenate((np.zeros(1 + d), bn))
+        zi = lfiltic(num, den, y[start - 1 :: -1][:ny], u[start - 1 :: -1][: d + nu])
+        ys[start:] = lfilter(num, den, u[start:], zi=zi)[0]
+        cols = [lfilter([1.0], den, ys[start - i : n - i]) for i in range(1, ny + 1)]
+        cols += [-lfilter([1.0], den, u[start - j : n - j]) for j in range(d + 1, d + nu + 1)]
+        res.append(y[start:] - ys[start:])
+        jac.append(np.column_stack(cols))
+    return np.concatenate(res), np.concatenate(jac)
+
+
+def refine_oe(est: ArxEstimate, segs: list[tuple[np.ndarray, np.ndarray]], start: int
+              ) -> ArxEstimate:
+    """The output-error estimate of ``est``'s structure, started from ``est``.
+
+    Parameters
+    ----------
+    est
+        The least-squares estimate (its structure and starting point).
+    segs
+        Estimation records ``(u, y)`` in deviation variables.
+    start
+        First scored sample of each record (the first ``start`` are initial conditions).
+
+    Returns
+    -------
+    ArxEstimate
+        ``method = "oe"``; ``ssr`` is the free-run SSR on the estimation records and
+        ``cov`` the Gauss-Newton covariance. If the refinement leaves the stable region or
+        does not lower the free-run SSR, ``est`` is refined no further (returned with the
+        free-run figures of the start).
+    """
+    from scipy.optimize import least_squares
+
+    ny, d = est.ny, est.d
+    theta0 = est.theta
+
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def both(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # least_squares asks for the residuals and then the Jacobian at the same point:
+        # one pass computes both (the Jacobian's filters are most of the cost)
+        key = theta.tobytes()
+        if key not in cache:
+            cache.clear()
+            with np.errstate(all="ignore"):
+                r, j = _free_run_and_jacobian(theta, ny, d, segs, start)
+            cache[key] = (np.where(np.isfinite(r), r, 1e6), np.where(np.isfinite(j), j, 0.0))
+        return cache[key]
+
+    def fun(theta: np.ndarray) -> np.ndarray:
+        return both(theta)[0]
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        return both(theta)[1]
+
+    # Levenberg-Marquardt (MINPACK): its QR runs in one thread; the SVD of the trust-region
+    # method went to a threaded LAPACK and took 0.35 s of a 0.5 s refinement on a busy machine
+    sol = least_squares(fun, theta0, jac=jac, method="lm", x_scale="jac",
+                        max_nfev=_MAX_NFEV)
+    theta = sol.x
+    stable = np.max(np.abs(np.roots(np.concatenate(([1.0], theta[:ny]))))) < 1.0
+    r0 = fun(theta0)
+    if not stable or not float(sol.fun @ sol.fun) < float(r0 @ r0):
+        theta = theta0
+    r, j = _free_run_and_jacobian(theta, ny, d, segs, start)
+    n, p = r.size, theta.size
+    ssr = float(r @ r)
+    sigma2 = ssr / (n - p)
+    jtj = j.T @ j
+    cov = sigma2 * np.linalg.pinv(jtj)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return ArxEstimate(
+        a=theta[:ny].copy(), b=np.concatenate((np.zeros(d), theta[ny:])), d=d,
+        a_std=std[:ny].copy(), b_std=np.concatenate((np.zeros(d), std[ny:])),
+        sigma2=sigma2, ssr=ssr, n_est=n, cond=_scaled_cond(j), cov=cov, method="oe",
+    )
+
+
+def _shortlist(table: pd.DataFrame) -> list[int]:
+    ok = table[table["stable"] & np.isfinite(table["ssr_sim"])]
+    best = ok.sort_values("ssr_sim").head(SHORTLIST).index.tolist()
+    per_size = ok.loc[ok.groupby("n_params")["ssr_sim"].idxmin()].index.tolist()
+    return list(dict.fromkeys(best + per_size))
+
+
+def refine_candidates(data: Any, cands: list[Candidate], table: pd.DataFrame) -> pd.DataFrame:
+    """The search's hook: OE-refine a shortlist of candidates and re-score them.
+
+    The shortlist is the :data:`SHORTLIST` stable candidates with the smallest least-squares
+    free-run SSR plus the best of every parameter count. Each is refined on the estimation
+    records (:func:`refine_oe`) and simulated free-run on the validation records; its row
+    gets ``method = "oe"`` and the refined figures (``ssr_pred`` stays the least-squares
+    one-step figure of the refined parameters).
+    """
+    from .arx import _from_r
+
+    table = table.copy()
+    table["estimate"] = None
+    lag = data.ranges.lag
+    for i in _shortlist(table):
+        c = cands[i]
+        r_aug = np.linalg.qr(data.r_est[:, data.columns(c.ny, c.d)], mode="r")
+        start_est = _from_r(r_aug, c.ny, c.nu, c.d, data.n_est)
+        est = refine_oe(start_est, data.est, lag)
+        ssr_sim, fit = _sim_figures(est.a, est.b, data.val, lag, data.val_ss)
+        rv = data.r_val[:, data.columns(c.ny, c.d)]
+        res = rv[:, -1] - rv[:, : c.n_params] @ est.theta
+        pole = float(np.max(np.abs(np.roots(np.concatenate(([1.0], est.a))))))
+        table.loc[i, ["ssr_sim", "fit_percent", "ssr_pred", "max_pole"]] = (
+            ssr_sim, fit, float(res @ res), pole)
+        table.loc[i, "stable"] = bool(pole < 1.0 and math.isfinite(ssr_sim))
+        table.loc[i, "method"] = "oe"
+        table.at[i, "a"] = est.a.tolist()
+        table.at[i, "b"] = est.b.tolist()
+        table.at[i, "estimate"] = est
+    return table
