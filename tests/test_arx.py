@@ -22,6 +22,7 @@ from afrid.arx import (
 from afrid.errors import DataError, IdentificationError, SchemaError
 from afrid.files import Table
 from afrid.fit import Experiment, experiment_from_table, fit_local_model
+from afrid.oe import refine_candidates
 
 # y(k) = 1.5 y(k-1) - 0.6 y(k-2) + 0.2 u(k-3) + 0.5 u(k-4) + e(k): ny = 2, nu = 2, d = 2
 A_TRUE = np.array([-1.5, 0.6])
@@ -496,7 +497,7 @@ def test_output_error_recovers_the_system_under_output_noise():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SearchEdgeWarning)
         arx = search_structure(*split(u, y))
-    oe = search_structure(*split(u, y), method="oe")
+    oe = search_structure(*split(u, y), refine=refine_candidates)
     c = oe.chosen
     assert c.method == "oe" and c.d == 2 and c.nu == 2 and c.ny <= 3
     assert c.n_params < arx.chosen.n_params

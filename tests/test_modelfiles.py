@@ -24,12 +24,14 @@ def _fitted(rng):
     y = lfilter([0, 0, 0.2, 0.1], [1, -1.2, 0.4], u) + 0.002 * rng.standard_normal(u.size)
     e = Experiment(op="OP2", path="fuel", u=u + 4.0, y=y + 0.012, u_e=4.0, y_e=0.012,
                    ne_e=1500, tr_e=5.0, sample_time=0.1)
-    return fit_local_model([e], ny=(1, 3), nu=(1, 3), d=(0, 3)).model
+    # orders fixed: the output noise would take free orders to the edge of 1:3 (and warn)
+    return fit_local_model([e], ny=2, nu=2, d=(0, 3)).model
 
 
 def test_fitted_model_round_trips_with_every_quality_figure(tmp_path, rng):
     m = _fitted(rng)
-    assert {"cond", "ssr_pred", "sigma2", "a_std", "b_std", "n_est"} <= set(m.quality)
+    assert {"cond", "ssr_pred", "sigma2", "a_std", "b_std", "n_est", "cov", "method",
+            "resid_white", "resid_independent", "resid_auto", "resid_n"} <= set(m.quality)
     f = tmp_path / "lm.parquet"
     write_local_models([m], f)
     (back,) = read_local_models(f)
@@ -132,4 +134,4 @@ def test_a_quality_figure_that_cannot_be_stored_is_refused(tmp_path):
     from dataclasses import replace
 
     with pytest.raises(ModelError, match="quality figure 'note'"):
-        write_local_models([replace(m, quality={"note": "text"})], tmp_path / "x.parquet")
+        write_local_models([replace(m, quality={"note": {"a": 1}})], tmp_path / "x.parquet")

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_arx import split, system_data
 
 from afrid.arx import estimate_arx, predict_one_step
 from afrid.resid import MAX_LAG, residual_test
+from test_arx import split, system_data
 
 
 def _plain(e, u, max_lag=MAX_LAG):

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.signal import lfilter
-from test_arx import A_TRUE, B_TRUE, system_data
 
 from afrid.arx import estimate_arx
 from afrid.errors import ModelError
 from afrid.model import LocalARX
 from afrid.uncertainty import gain_band, step_band, time_constant_band
+from test_arx import A_TRUE, B_TRUE, system_data
 
 N_STEP = 40
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -792,7 +792,7 @@ def search_structure(
     d: int | tuple[int, int] = (0, 8),
     rel_tol: float = DEFAULT_REL_TOL,
     widen: bool = True,
-    method: str = "arx",
+    refine: Callable[..., pd.DataFrame] | None = None,
 ) -> SearchResult:
     """Fit every structure in the ranges, simulate each free-run on validation data, choose.
 
@@ -812,9 +812,9 @@ def search_structure(
     least 2) and the search repeated; the candidates table then holds the widened search, with
     ``widened`` marking the rows outside the requested ranges.
 
-    With ``method="oe"`` a shortlist of the least-squares candidates is refined on the
-    free-run error (:func:`afrid.oe.refine_candidates`) and the choice is made among them by
-    the same rule.
+    With ``refine`` (:func:`afrid.oe.refine_candidates`: ``afrid fit --method oe``) a
+    shortlist of the least-squares candidates is refined on the free-run error and the choice
+    is made among the refined ones by the same rule.
 
     Cost: one QR of every lag at once, ``[-y(k-1..k-ny_max), u(k-1..k-d_max-nu_max), y(k)]
     = Q R``. Since ``||y - phi_S theta|| = ||r_y - R_S theta||`` for any column subset ``S``,
@@ -835,8 +835,9 @@ def search_structure(
         Margin of the parsimony rule.
     widen : bool
         Widen a range once when the choice sits on its edge (``False``: only warn).
-    method : {"arx", "oe"}
-        Least squares, or output-error refinement of a shortlist.
+    refine : callable, optional
+        ``refine(data, candidates, table) -> table``: re-estimates some candidates and marks
+        them with their ``method``; only those are then eligible.
 
     Returns
     -------
@@ -850,17 +851,10 @@ def search_structure(
     DataError
         NaN or infinite values in the records.
     """
-    if method not in ("arx", "oe"):
-        raise ValueError(f"method must be 'arx' or 'oe', got {method!r}")
     requested = Ranges.of(ny, nu, d)
     est = _segments(u_est, y_est, "estimation data")
     val = _segments(u_val, y_val, "validation data")
     _check_excited(est)
-    refine = None
-    if method == "oe":
-        from .oe import refine_candidates
-
-        refine = refine_candidates
     result = _search_once(est, val, requested, requested, rel_tol, refine)
     c = result.chosen
     edges = requested.edges(c.ny, c.nu, c.d)

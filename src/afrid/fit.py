@@ -20,12 +20,16 @@ from .arx import DEFAULT_REL_TOL, SearchResult, search_structure
 from .errors import DataError, IdentificationError, SchemaError
 from .files import Table
 from .model import LocalARX
+from .oe import refine_candidates
 from .paths import path_spec
 from .preprocess import antialias_filter, prefilter
 from .resid import input_records, model_residuals, residual_test
 from .validators import check_sample_time, finite, same_time, time_step
 
-__all__ = ["Experiment", "FitResult", "experiment_from_table", "fit_local_model"]
+#: estimation methods of :func:`fit_local_model`
+METHODS = ("arx", "oe")
+
+__all__ = ["METHODS", "Experiment", "FitResult", "experiment_from_table", "fit_local_model"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -289,8 +293,11 @@ def fit_local_model(
         Validation experiments of the same operating point and path.
     val_fraction : float
         Share of each record used for validation when ``val`` is not given, in (0, 1).
-    ny, nu, d, rel_tol, method, widen
+    ny, nu, d, rel_tol, widen
         As :func:`afrid.arx.search_structure`.
+    method : {"arx", "oe"}
+        Least squares, or output-error refinement of a shortlist of candidates
+        (:func:`afrid.oe.refine_candidates`).
     prefilter : bool
         Let the fit see the command through the model-rate counterpart of the anti-alias
         filter the output went through (:attr:`Experiment.du_seen`; default). ``False``: the
@@ -309,6 +316,8 @@ def fit_local_model(
         Experiments of different operating points, paths or sample times; see also
         :func:`search_structure`.
     """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     data = list(data)
     if not data:
         raise ValueError("data must hold at least one experiment")
@@ -319,7 +328,7 @@ def fit_local_model(
     try:
         result = search_structure(
             rec.est_u, rec.est_y, rec.val_u, rec.val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol,
-            method=method, widen=widen,
+            widen=widen, refine=refine_candidates if method == "oe" else None,
         )
     except (IdentificationError, DataError) as exc:
         spec = path_spec(first.path)
