@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from afrid.arx import SearchEdgeWarning
-from afrid.assemble import assemble_network
+from afrid.assemble import ResidualWarning, assemble_network
 from afrid.bench import small_signal_response
 from afrid.files import read_table
 from afrid.fit import experiment_from_table, fit_local_model
@@ -85,7 +85,8 @@ def test_delays_follow_speed_on_the_fuel_path(models):
 
 
 def _validate(models, tables, offsets):
-    net = assemble_network(models, fuel_ops=["OP1", "OP4", "OP9"], offsets=offsets)
+    with pytest.warns(ResidualWarning, match="fail both residual tests"):
+        net = assemble_network(models, fuel_ops=["OP1", "OP4", "OP9"], offsets=offsets)
     results = [r for t in tables for r in validate_table(net, t)]
     return metrics_frame(results).set_index(["path", "op"])["fit_percent"]
 
@@ -102,3 +103,15 @@ def test_global_offsets_beat_local_offsets_on_the_air_path(models, validation_ta
     glob = _validate(models, validation_tables, "global").loc["air"]
     local = _validate(models, validation_tables, "local").loc["air"]
     assert np.all(glob > local)  # the bias of Eq. 10 offsets under neighbouring weights
+
+
+def test_residual_tests_of_the_campaign(models):
+    # least-squares ARX on the bench's white EGO noise (output noise, coloured by the
+    # anti-alias filter): no one-step residual is white; the input cross-correlation passes
+    # on 5 fuel-path models, and the air path (the engine's throttle nonlinearity) fails it
+    # everywhere (measured; docs/identification.md)
+    white = sum(m.quality["resid_white"] for m in models)
+    independent = [m for m in models if m.quality["resid_independent"]]
+    assert white == 0
+    assert len(independent) == 5 and all(m.path == "fuel" for m in independent)
+    assert all(m.quality["resid_n"] == m.quality["n_val"] for m in models)

@@ -15,6 +15,7 @@ makes the steady state at centre i equal its measured ``y_e``.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -25,7 +26,8 @@ from .paths import LTH, PATHS
 
 SPEED_TOLERANCE = 0.05
 
-__all__ = ["edge_widths", "speed_groups", "global_offsets", "assemble_path", "assemble_network"]
+__all__ = ["ResidualWarning", "edge_widths", "speed_groups", "global_offsets", "assemble_path",
+           "assemble_network"]
 
 
 def edge_widths(
@@ -132,6 +134,24 @@ def assemble_path(
     return global_offsets(path) if offsets == "global" else path
 
 
+class ResidualWarning(UserWarning):
+    """A local model failed both residual tests on its validation data (afrid.resid)."""
+
+
+def _warn_residuals(models: Sequence[LocalARX]) -> None:
+    """Warn, once per network, about models whose residuals fail whiteness and independence."""
+    bad = [f"{m.path}/{m.op}" for m in models
+           if m.quality.get("resid_white") is False
+           and m.quality.get("resid_independent") is False]
+    if bad:
+        warnings.warn(
+            f"{len(bad)} local model(s) fail both residual tests (whiteness and input "
+            f"cross-correlation, 99 %) on their validation data: {', '.join(bad)}; look at "
+            "'afrid resid MODEL DATA --plot FILE' (noise on lambda: try afrid fit --method oe)",
+            ResidualWarning, stacklevel=3,
+        )
+
+
 def assemble_network(
     models: Sequence[LocalARX],
     *,
@@ -169,6 +189,7 @@ def assemble_network(
                 f"--fuel-ops names {missing}, which have no fuel-path model (have: {have})"
             )
         fuel = [m for m in fuel if m.op in set(fuel_ops)]
+    _warn_residuals(air + fuel)
     common = {"sigma_ne": sigma_ne, "extrapolate": extrapolate, "offsets": offsets}
     if fuel_sigma_tr is None:
         groups = speed_groups([m.ne_e for m in fuel])

@@ -31,6 +31,7 @@ COMMANDS = {
     "scenario": "afrid.commands.scenario:command",
     "import": "afrid.commands.import_log:command",
     "report": "afrid.commands.report:command",
+    "resid": "afrid.commands.resid:command",
 }
 
 
@@ -71,6 +72,7 @@ SUMMARIES = {
     "scenario": "The paper's synthetic input scenarios (Fig. 13 / 14).",
     "import": "Import MegaLogViewer / TunerStudio ECU logs as a signal table.",
     "report": "Write the campaign report (Markdown) from its results.",
+    "resid": "Residual tests of a local model: whiteness and input cross-correlation.",
 }
 
 

@@ -21,16 +21,21 @@ import pandas as pd
 from .bench import small_signal_response
 from .errors import SchemaError
 from .files import Table, require_columns
+from .fit import Experiment
 from .model import LocalARX, Network
 from .paths import path_spec
+from .resid import ResidualTest, input_records, model_residuals, residual_test
 from .signals import experiments
 from .simulate import simulate
 from .validators import check_sample_time, time_step
 
-__all__ = ["metrics", "ExperimentResult", "validate_table", "metrics_frame", "format_metrics",
-           "METRIC_COLUMNS", "STEP_SECONDS", "step_error", "model_comparison"]
+__all__ = ["local_residual_test", "metrics", "ExperimentResult", "validate_table",
+           "metrics_frame", "format_metrics", "METRIC_COLUMNS", "RESIDUAL_COLUMNS",
+           "STEP_SECONDS", "step_error", "model_comparison"]
 
 METRIC_COLUMNS = ("op", "path", "n", "rmse", "fit_percent", "max_abs_error", "bias")
+#: the residual tests of the simulation error (afrid.resid), per experiment
+RESIDUAL_COLUMNS = ("resid_white", "resid_independent")
 
 
 def metrics(measured: np.ndarray, simulated: np.ndarray) -> dict[str, float]:
@@ -118,11 +123,24 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
             mass = sim.mf_s
         lam = part["lambda"].to_numpy(dtype=float)
         m = metrics(lam, sim.lambda_s)
+        # the simulation error against the excited input: an output-error residual test
+        m.update(_residual_verdicts(sim.lambda_s - lam, part[path_spec(path).input].to_numpy(
+            dtype=float) - float(ss[path_spec(path).u_key])))
         out = pd.DataFrame({"time": part["time"].to_numpy(), "lambda": lam,
                             "lambda_s": sim.lambda_s, "mass_s": mass})
         results.append(ExperimentResult(op=op, path=path, frame=out, metrics=m,
                                         in_network=op in pnet.ops))
     return results
+
+
+def _residual_verdicts(error: np.ndarray, u: np.ndarray) -> dict[str, bool | None]:
+    """Pass / fail of both residual tests; ``None`` where a test is undefined (an exact
+    simulation, a constant input, a record too short)."""
+    try:
+        test = residual_test(error, u)
+    except ValueError:
+        return {"resid_white": None, "resid_independent": None}
+    return {"resid_white": test.white, "resid_independent": test.independent}
 
 
 def _one_path(network: Network, path: str) -> Network:
@@ -134,18 +152,24 @@ def metrics_frame(results: list[ExperimentResult]) -> pd.DataFrame:
     """The metrics table (one row per experiment; ``in_network`` marks extrapolated points)."""
     rows = [{"op": r.op, "path": r.path, **r.metrics, "in_network": r.in_network}
             for r in results]
-    frame = pd.DataFrame(rows, columns=[*METRIC_COLUMNS, "in_network"])
+    frame = pd.DataFrame(rows, columns=[*METRIC_COLUMNS, *RESIDUAL_COLUMNS, "in_network"])
     frame["n"] = frame["n"].astype("int64")
     return frame
 
 
+def _mark(passed: object) -> str:
+    return "-" if passed is None or passed != passed else ("pass" if passed else "FAIL")
+
+
 def format_metrics(frame: pd.DataFrame) -> str:
-    head = f"{'op':<5} {'path':<5} {'n':>6} {'rmse':>9} {'fit%':>7} {'max|e|':>8} {'bias':>9}"
+    head = (f"{'op':<5} {'path':<5} {'n':>6} {'rmse':>9} {'fit%':>7} {'max|e|':>8} {'bias':>9} "
+            f"{'white':>5} {'x-corr':>6}")
     lines = [head, "-" * len(head)]
     for r in frame.itertuples():
         note = "" if r.in_network else "  (extrapolated: no local model here)"
         lines.append(f"{r.op:<5} {r.path:<5} {r.n:>6} {r.rmse:>9.5f} {r.fit_percent:>7.2f} "
-                     f"{r.max_abs_error:>8.4f} {r.bias:>+9.5f}{note}")
+                     f"{r.max_abs_error:>8.4f} {r.bias:>+9.5f} {_mark(r.resid_white):>5} "
+                     f"{_mark(r.resid_independent):>6}{note}")
     return "\n".join(lines)
 
 
@@ -183,3 +207,32 @@ def model_comparison(models: Sequence[LocalARX], engine: Network | None,
                        step_error_pct=100 * step_error(m, r.response))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def local_residual_test(model: LocalARX, experiments: Sequence[Experiment], *,
+                        prefilter: bool = True) -> ResidualTest:
+    """The residual tests of a local model on experiments of its operating point and path.
+
+    The residuals are the model's prediction errors (one-step for least squares, free run for
+    output error: ``quality["method"]``) from the measured initial conditions, on the input
+    the fit saw (through the anti-alias filter's model-rate counterpart unless
+    ``prefilter=False``; afrid.fit). ``afrid resid`` and ``afrid validate`` show them.
+
+    Raises
+    ------
+    SchemaError
+        An experiment of another operating point or path.
+    """
+    us, ys = [], []
+    for e in experiments:
+        if (e.op, e.path) != (model.op, model.path):
+            raise SchemaError(
+                f"{e.source}: holds {e.op}/{e.path}, the model is {model.op}/{model.path}; give "
+                "data of the model's operating point and path"
+            )
+        us.append(e.du_seen if prefilter else e.du)
+        ys.append(e.dy)
+    start = max(model.ny, model.nb)
+    method = str(model.quality.get("method", "arx"))
+    e = model_residuals(model.a, model.b, us, ys, start=start, method=method)
+    return residual_test(e, input_records(us, start))

@@ -19,6 +19,8 @@ _EXAMPLES = examples(
     "afrid fit sample_data/estimation/OP4-fuel.parquet \\",
     "    --val sample_data/validation/OP4-fuel.parquet --op OP4 --path fuel --ny 3 \\",
     "    --candidates OP4-fuel.candidates.parquet -o OP4-fuel.parquet",
+    "afrid fit sample_data/estimation/OP1-fuel.parquet --op OP1 --path fuel --method oe \\",
+    "    -o OP1-fuel.parquet",
 )
 
 
@@ -49,21 +51,33 @@ def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
 @click.option("--rel-tol", type=Number(0.0), default=None, metavar="T", show_default="0.02",
               help="Parsimony margin: the fewest-parameter stable candidate whose simulation "
                    "SSR is within (1 + T) of the best is chosen.")
+@click.option("--method", type=click.Choice(["arx", "oe"]), default="arx", show_default=True,
+              help="arx: least squares; oe: refine the best candidates on the free-run error "
+                   "(output error, for noise on the measured lambda; docs/identification.md).")
+@click.option("--fixed-range", is_flag=True,
+              help="Only warn when the chosen structure is on the edge of --ny / --nu / "
+                   "--delay; by default that range is widened once and searched again.")
+@click.option("--no-prefilter", is_flag=True,
+              help="Fit the held command as it is, not through the anti-alias filter the "
+                   "measured output went through (the method before issue 11).")
 @click.option("--candidates", "candidates_path", default=None, metavar="FILE",
               help="Write every candidate's figures (kind 'candidates') to FILE.")
 @output_option(help_text="Local-model Parquet file ('-': stdout, refused on a terminal).")
 @handle_errors
 def command(
     data: tuple[str, ...], op: str, path: str, ny: str, nu: str, delay: str,
-    val_fraction: float | None, val_path: str | None, rel_tol: float | None,
-    candidates_path: str | None, output: str,
+    val_fraction: float | None, val_path: str | None, rel_tol: float | None, method: str,
+    fixed_range: bool, no_prefilter: bool, candidates_path: str | None, output: str,
 ) -> None:
     """Fit the local ARX model of one path at one operating point from preprocessed DATA.
 
     Every structure (ny, nu, d) in the ranges is estimated by least squares on deviation
     variables and simulated free-run on the validation data; the structure is chosen by the
     free-run SSR (paper Eq. 21-22) with a parsimony margin (--rel-tol), never an unstable
-    one. The offset c follows from the steady state (Eq. 10). See docs/identification.md.
+    one. A choice on the edge of a range widens that range once (warning on stderr; the
+    candidates table marks the new rows), unless --fixed-range. The command is seen through
+    the same anti-alias filter as the measured output (--no-prefilter: not). The offset c
+    follows from the steady state (Eq. 10). See docs/identification.md.
     """
     if val_path is not None and val_fraction is not None:
         raise click.UsageError("give either --val FILE or --val-fraction F, not both")
@@ -86,11 +100,17 @@ def command(
     fraction = 0.3 if val_fraction is None else val_fraction
 
     tol = DEFAULT_REL_TOL if rel_tol is None else rel_tol
-    result = fit_local_model(experiments, val=val, val_fraction=fraction, rel_tol=tol, **ranges)
+    result = fit_local_model(experiments, val=val, val_fraction=fraction, rel_tol=tol,
+                             method=method, widen=not fixed_range, prefilter=not no_prefilter,
+                             **ranges)
     m = result.model
+    searched = result.search.ranges.as_dict()
     search = {
-        "ny": list(ranges["ny"]), "nu": list(ranges["nu"]), "d": list(ranges["d"]),
+        "ny": searched["ny"], "nu": searched["nu"], "d": searched["d"],
+        "requested": {k: list(v) for k, v in ranges.items()},
+        "widened": result.search.widened, "edges": dict(result.search.edges),
         "rel_tol": tol, "val_fraction": None if val is not None else fraction,
+        "method": method, "prefilter": not no_prefilter,
     }
     meta = {
         "sample_time": m.sample_time, "sources": list(data), "validation": val_path,
@@ -110,9 +130,14 @@ def command(
         f"n_est={q['n_est']}, n_val={q['n_val']}, max pole {m.max_pole_modulus:.3f}, "
         f"cond {q['cond']:.3g}"
     )
+    info(f"  residuals (validation, 99 %): whiteness {_verdict(q['resid_white'])}, "
+         f"input cross-correlation {_verdict(q['resid_independent'])}")
     info(f"  a = [{', '.join(f'{x:.5g}' for x in m.a)}]")
     info(f"  b = [{', '.join(f'{x:.5g}' for x in m.b)}]   c = {m.c:.6g}")
     info(f"-> {display_name(output, output=True)}"
          + (f" (candidates: {display_name(candidates_path, output=True)})"
             if candidates_path else ""))
 
+
+def _verdict(passed: bool) -> str:
+    return "pass" if passed else "FAIL"

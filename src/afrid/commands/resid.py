@@ -1,0 +1,80 @@
+"""``afrid resid``: residual tests of a local model on data (MATLAB's ``resid``)."""
+
+from __future__ import annotations
+
+import click
+
+from ._common import handle_errors, info
+
+__all__ = ["command"]
+
+_EXAMPLE = """
+\b
+Examples:
+  afrid fit OP1-fuel.parquet --op OP1 --path fuel -o OP1-fuel.model.parquet
+  afrid resid OP1-fuel.model.parquet sample_data/validation/OP1-fuel.parquet \\
+      --plot OP1-fuel.resid.png
+  afrid resid OP1-fuel.model.parquet val.parquet --json | jq .white
+"""
+
+
+@click.command("resid", epilog=_EXAMPLE)
+@click.argument("model_path", metavar="MODEL")
+@click.argument("data_paths", metavar="DATA...", nargs=-1, required=True)
+@click.option("--op", default=None, help="Which model of MODEL (when it holds several).")
+@click.option("--path", "path", type=click.Choice(["air", "fuel"]), default=None,
+              help="Which path of MODEL (when it holds several).")
+@click.option("--plot", default=None, metavar="FILE",
+              help="Draw both correlations with their 99 % bounds into FILE (PNG, PDF, SVG).")
+@click.option("--no-prefilter", is_flag=True,
+              help="Use the held command as it is (for a model fitted with --no-prefilter).")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
+@handle_errors
+def command(model_path, data_paths, op, path, plot, no_prefilter, as_json) -> None:
+    """Whiteness of a local model's residuals on DATA and their cross-correlation with the
+    input, lags 0-25, with 99 % bounds and a pass / fail per test.
+
+    The residuals are the model's prediction errors (one step ahead for a least-squares
+    model, the free run for --method oe), from the measured initial conditions. See
+    docs/identification.md, "Residual analysis".
+    """
+    import json
+
+    from ..errors import SchemaError
+    from ..files import read_table
+    from ..fit import experiment_from_table
+    from ..modelfiles import read_local_models
+    from ..validate import local_residual_test
+
+    models = [m for m in read_local_models(model_path)
+              if (op is None or m.op == op) and (path is None or m.path == path)]
+    if len(models) != 1:
+        raise SchemaError(
+            f"{model_path}: {len(models)} local models match --op {op or '*'} --path "
+            f"{path or '*'}; give --op and --path to pick one"
+        )
+    (m,) = models
+    exps = [experiment_from_table(read_table(p, kind="signals"), op=m.op, path=m.path)
+            for p in data_paths]
+    test = local_residual_test(m, exps, prefilter=not no_prefilter)
+    verdict = {True: "pass", False: "FAIL"}
+    info(f"{m.op}/{m.path} ({m.quality.get('method', 'arx')}), {test.n} residuals, "
+         f"lags 0-{test.lags[-1]}, {100 * test.level:g} % bounds")
+    info(f"  whiteness:         {verdict[test.white]} ({test.auto_outside} lag(s) outside "
+         f"+-{test.auto_bound:.4f})")
+    info(f"  input correlation: {verdict[test.independent]} ({test.cross_outside} lag(s) "
+         f"outside +-{test.cross_bound:.4f})")
+    if plot:
+        from ..plots_quality import residual_figure
+
+        fig = residual_figure(test, title=f"{m.path} path, {m.op}: residual analysis")
+        fig.savefig(plot, dpi=110)
+        info(f"wrote {plot}")
+    if as_json:
+        click.echo(json.dumps({
+            "model": model_path, "op": m.op, "path": m.path, "data": list(data_paths),
+            "n": test.n, "level": test.level, "white": test.white,
+            "independent": test.independent, "auto": test.auto.tolist(),
+            "cross": test.cross.tolist(), "auto_bound": test.auto_bound,
+            "cross_bound": test.cross_bound,
+        }, indent=2))
