@@ -7,13 +7,29 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .model import Network
+from .errors import ModelError
+from .model import LocalARX, Network
+from .uncertainty import DEFAULT_LEVEL, gain_band, time_constant_band
 
-__all__ = ["local_model_summary", "summary_records", "format_summary"]
+__all__ = ["local_model_summary", "summary_records", "format_summary", "BAND_COLUMNS"]
+
+#: the confidence bands of the summary (NaN for a model without a covariance)
+BAND_COLUMNS = ("gain_lower", "gain_upper", "time_constant_lower", "time_constant_upper")
 
 
-def local_model_summary(network: Network) -> pd.DataFrame:
-    """One row per local model: structure, static gain, poles, time constant, stability."""
+def _bands(m: LocalARX, level: float) -> dict[str, float]:
+    try:
+        g, t = gain_band(m, level), time_constant_band(m, level)
+    except ModelError:  # a published model: no covariance
+        return dict.fromkeys(BAND_COLUMNS, float("nan"))
+    return {"gain_lower": g.lower, "gain_upper": g.upper, "time_constant_lower": t.lower,
+            "time_constant_upper": t.upper}
+
+
+def local_model_summary(network: Network, *, level: float = DEFAULT_LEVEL) -> pd.DataFrame:
+    """One row per local model: structure, static gain, poles, time constant, stability, and
+    the ``level`` confidence bands of gain and time constant (delta method,
+    :mod:`afrid.uncertainty`; ``level`` in column ``band_level``)."""
     rows = []
     for p in network.paths():
         for m, v in zip(p.models, p.validities, strict=True):
@@ -27,6 +43,7 @@ def local_model_summary(network: Network) -> pd.DataFrame:
                 "stable": m.is_stable, "c": m.c,
                 "sigma_ne": v.sigma_ne, "sigma_tr_above": v.sigma_tr_above,
                 "sigma_tr_below": v.sigma_tr_below,
+                **_bands(m, level), "band_level": level,
             })
     return pd.DataFrame(rows)
 
@@ -43,7 +60,8 @@ def summary_records(summary: pd.DataFrame) -> list[dict[str, Any]]:
     for rec in summary.to_dict("records"):
         rec = {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.items()}
         rec["poles"] = [[z.real, z.imag] for z in rec["poles"]]
-        for key in ("time_constant_s", "sigma_ne", "sigma_tr_above", "sigma_tr_below"):
+        for key in ("time_constant_s", "sigma_ne", "sigma_tr_above", "sigma_tr_below",
+                    *BAND_COLUMNS):
             if not np.isfinite(rec[key]):
                 rec[key] = None  # JSON has no infinity; null means infinite here
         out.append(rec)
@@ -52,14 +70,21 @@ def summary_records(summary: pd.DataFrame) -> list[dict[str, Any]]:
 
 def format_summary(summary: pd.DataFrame) -> str:
     """The summary as a fixed-width text table for the terminal."""
-    head = (f"{'path':<5} {'op':<5} {'ny':>2} {'nu':>2} {'d':>2} {'gain':>10} {'|p|max':>7} "
-            f"{'tau[s]':>7} {'stable':<6} poles")
+    level = f"{100 * summary['band_level'].iloc[0]:g} %" if len(summary) else ""
+    head = (f"{'path':<5} {'op':<5} {'ny':>2} {'nu':>2} {'d':>2} {'gain':>10} "
+            f"{'gain ' + level:>21} {'|p|max':>7} {'tau[s]':>7} {'tau ' + level:>13} "
+            f"{'stable':<6} poles")
     lines = [head, "-" * len(head)]
     for r in summary.itertuples():
         stable = "yes" if r.stable else "NO"
+        gain = (f"{r.gain_lower:.5f}..{r.gain_upper:.5f}" if np.isfinite(r.gain_lower)
+                else "-")
+        tau = (f"{r.time_constant_lower:.3f}..{r.time_constant_upper:.3f}"
+               if np.isfinite(r.time_constant_lower) else "-")
         lines.append(
             f"{r.path:<5} {r.op:<5} {r.ny:>2} {r.nu:>2} {r.d:>2} {r.static_gain:>10.5f} "
-            f"{r.max_pole_modulus:>7.4f} {r.time_constant_s:>7.3f} {stable:<6} "
+            f"{gain:>21} {r.max_pole_modulus:>7.4f} {r.time_constant_s:>7.3f} {tau:>13} "
+            f"{stable:<6} "
             + " ".join(_fmt_pole(z) for z in r.poles)
         )
     return "\n".join(lines)

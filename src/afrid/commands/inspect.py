@@ -26,18 +26,24 @@ _EXAMPLES = examples(
 @model_option("Network model file.", required=True)
 @json_option("the summary")
 @plot_option("air-steps.png, fuel-steps.png (step responses, Fig. 6b / 7b), air-weights.png, "
-             "fuel-weights.png (normalised weighting functions, Fig. 8 / 9)")
+             "fuel-weights.png (normalised weighting functions, Fig. 8 / 9), "
+             "air-steps-bands.png, fuel-steps-bands.png (step responses with --level bands)")
+@click.option("--level", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+              default=0.95, show_default=True,
+              help="Confidence level of the gain, time-constant and step-response bands.")
 @handle_errors
-def command(model_path: str, as_json: bool, plot_dir: str | None) -> None:
+def command(model_path: str, as_json: bool, plot_dir: str | None, level: float) -> None:
     """Per local model: path, op, ny, nu, d, static gain, poles, largest pole modulus,
-    dominant time constant [s] and stability. The table goes to stderr.
+    dominant time constant [s] and stability; for fitted models the --level confidence bands
+    of the gain and the time constant (delta method, docs/identification.md). The table goes
+    to stderr.
     """
     check_outputs({"--json": "-" if as_json else None}, plot_dir=plot_dir)
     from ..inspect import format_summary, local_model_summary, summary_records
     from ..modelfiles import read_network
 
     net = read_network(model_path)
-    summary = local_model_summary(net)
+    summary = local_model_summary(net, level=level)
     info(format_summary(summary))
     if as_json:
         echo_json({"file": model_path, "sample_time": net.sample_time, "delta": net.delta,
@@ -45,7 +51,14 @@ def command(model_path: str, as_json: bool, plot_dir: str | None) -> None:
     if plot_dir is not None:
         from ..plots import network_figures, save_figure
 
-        for name, fig in network_figures(net).items():
+        from ..plots_quality import step_band_figure
+
+        figures = network_figures(net)
+        for p in net.paths():
+            fitted = [m for m in p.models if m.quality.get("cov")]
+            if fitted:
+                figures[f"{p.path}-steps-bands.png"] = step_band_figure(fitted, level=level)
+        for name, fig in figures.items():
             target = plot_target(plot_dir, name)
             save_figure(fig, target)
             info(f"wrote {target}")

@@ -1,0 +1,136 @@
+"""The quality commands and figures: afrid resid, fit --method oe / --fixed-range, inspect bands.
+
+Figures are asserted on their artists (titles, labels, line data), not on image files.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from afrid.cli import main
+from afrid.files import read_table
+from afrid.fit import experiment_from_table, fit_local_model
+from afrid.modelfiles import read_local_models
+from afrid.plots_quality import residual_figure, step_band_figure
+from afrid.resid import residual_test
+from afrid.uncertainty import step_band
+
+DATA = Path(__file__).resolve().parents[1] / "sample_data"
+EST = str(DATA / "estimation" / "OP4-fuel.parquet")
+VAL = str(DATA / "validation" / "OP4-fuel.parquet")
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("q") / "OP4-fuel.model.parquet"
+    r = CliRunner().invoke(main, ["fit", EST, "--op", "OP4", "--path", "fuel", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_fit_writes_residual_figures_and_covariance(fitted):
+    (m,) = read_local_models(fitted)
+    q = m.quality
+    assert q["method"] == "arx" and len(q["cov"]) == m.n_params ** 2
+    assert len(q["resid_auto"]) == 26 and q["resid_auto"][0] == pytest.approx(1.0)
+    assert q["resid_auto_bound"] == pytest.approx(2.5758293 / np.sqrt(q["resid_n"]))
+    meta = read_table(fitted).meta
+    assert meta["search"]["prefilter"] is True and meta["search"]["widened"] is False
+
+
+def test_resid_command_prints_and_plots(fitted, tmp_path):
+    png = tmp_path / "r.png"
+    r = CliRunner().invoke(main, ["resid", str(fitted), VAL, "--plot", str(png), "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["op"] == "OP4" and len(doc["auto"]) == 26 and png.stat().st_size > 0
+    # the same figures from the library
+    (m,) = read_local_models(fitted)
+    from afrid.validate import local_residual_test
+
+    exp = experiment_from_table(read_table(VAL, kind="signals"), op="OP4", path="fuel")
+    t = local_residual_test(m, [exp])
+    assert doc["white"] == t.white and doc["n"] == t.n
+    np.testing.assert_allclose(doc["cross"], t.cross)
+    assert "whiteness:" in r.stderr and "input correlation:" in r.stderr
+
+
+def test_resid_refuses_data_of_another_point(fitted):
+    r = CliRunner().invoke(main, ["resid", str(fitted), str(DATA / "validation" /
+                                                               "OP1-fuel.parquet")])
+    assert r.exit_code == 1 and "holds no OP4/fuel experiment" in r.output
+
+
+def test_fit_method_oe_and_fixed_range(tmp_path):
+    out = tmp_path / "oe.parquet"
+    cand = tmp_path / "c.parquet"
+    r = CliRunner().invoke(main, ["fit", str(DATA / "estimation" / "OP1-fuel.parquet"), "--op",
+                                  "OP1", "--path", "fuel", "--method", "oe", "--candidates",
+                                  str(cand), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    (m,) = read_local_models(out)
+    assert m.quality["method"] == "oe"
+    table = read_table(cand).frame
+    assert table.loc[table["chosen"], "method"].iloc[0] == "oe"
+    fixed = CliRunner().invoke(main, ["fit", str(DATA / "estimation" / "OP1-fuel.parquet"),
+                                      "--op", "OP1", "--path", "fuel", "--fixed-range", "-o",
+                                      str(tmp_path / "f.parquet"), "--candidates",
+                                      str(tmp_path / "fc.parquet")])
+    assert fixed.exit_code == 0
+    assert "warning: the chosen structure has ny=5 at the upper edge of ny 1:5" in fixed.stderr
+    assert not read_table(tmp_path / "fc.parquet").frame["widened"].any()
+    widened = CliRunner().invoke(main, ["fit", str(DATA / "estimation" / "OP1-fuel.parquet"),
+                                        "--op", "OP1", "--path", "fuel", "-o",
+                                        str(tmp_path / "w.parquet")])
+    assert "searched again over ny 1:7, nu 1:6, d 0:8" in widened.stderr
+    assert read_table(tmp_path / "w.parquet").meta["search"]["ny"] == [1, 7]
+
+
+def test_inspect_shows_bands(fitted, tmp_path):
+    net = tmp_path / "net.parquet"
+    r = CliRunner().invoke(main, ["assemble", str(fitted), "-o", str(net)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["inspect", str(net), "--json", "--level", "0.9",
+                                  "--plot", str(tmp_path / "figs")])
+    assert r.exit_code == 0, r.output
+    (rec,) = json.loads(r.stdout)["models"]
+    assert rec["gain_lower"] < rec["static_gain"] < rec["gain_upper"]
+    assert rec["band_level"] == 0.9
+    assert (tmp_path / "figs" / "fuel-steps-bands.png").exists()
+    assert "gain 90 %" in r.stderr
+
+
+def test_residual_figure_artists():
+    rng = np.random.default_rng(0)
+    t = residual_test(rng.standard_normal(1000), rng.standard_normal(1000))
+    fig = residual_figure(t, title="fuel path, OP1: residual analysis")
+    ax_e, ax_u = fig.axes
+    assert fig._suptitle.get_text() == "fuel path, OP1: residual analysis"
+    assert ax_e.get_title() == f"autocorrelation of the residuals: {'pass' if t.white else 'FAIL'}"
+    assert ax_u.get_xlabel() == "lag [samples]"
+    assert ax_e.get_ylabel() == "normalised correlation [-]"
+    markers = ax_e.lines[0]
+    np.testing.assert_allclose(markers.get_ydata(), t.auto)
+    bounds = [ln.get_ydata()[0] for ln in ax_u.lines if ln.get_linestyle() == "--"]
+    assert sorted(bounds) == pytest.approx([-t.cross_bound, t.cross_bound])
+
+
+def test_step_band_figure_artists():
+    exp = experiment_from_table(read_table(EST, kind="signals"), op="OP4", path="fuel")
+    m = fit_local_model([exp]).model
+    fig = step_band_figure([m], level=0.95)
+    (ax,) = fig.axes
+    assert ax.get_title() == "fuel path: step responses with 95 % confidence bands"
+    assert ax.get_xlabel() == "time [s]"
+    assert ax.get_ylabel() == "response to a unit step, g/cyl per ms"
+    band = step_band(m, 36)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), band.value)
+    (poly,) = ax.collections
+    ys = poly.get_paths()[0].vertices[:, 1]
+    assert ys.max() == pytest.approx(band.upper.max()) and ys.min() == pytest.approx(
+        band.lower.min())
