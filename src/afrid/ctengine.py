@@ -34,10 +34,13 @@ import pandas as pd
 
 from .bench import BenchConfig, BenchRun, OperatingPoint, StepResponse, _read_sensors
 from .errors import DataError, DesignError, ModelError
+from .excitation import design_prbs, excitation_frame
 from .paths import EXCITATION_SIGNALS, LTH, path_spec
+from .timing import engine_timing
 from .validators import positive, time_step, whole_ratio
 
-__all__ = ["CT_POINTS", "CTEngine", "ct_operating_point", "ct_step_response", "run_ct_bench"]
+__all__ = ["CT_POINTS", "CT_PLAN", "CTEngine", "ct_operating_point", "ct_step_response",
+           "run_ct_bench", "ct_campaign_log"]
 
 #: the nine operating points (speed [1/min], throttle [%], pulse width [ms]) of the paper
 CT_POINTS: Mapping[str, tuple[float, float, float]] = {
@@ -241,3 +244,40 @@ def run_ct_bench(
         "banks": cfg.banks, "truth": point.as_dict(), **cfg.to_meta(),
     }
     return BenchRun(frame=frame, meta=meta, truth=truth, point=point, clean_lambda=lam)
+
+
+#: the sample campaign's designs (cli/make_sample_data.sh): path -> (amplitude, clock multiple,
+#: estimation order, validation order)
+CT_PLAN: Mapping[str, tuple[float, int, int, int]] = {"air": (0.2, 3, 10, 9),
+                                                      "fuel": (0.25, 2, 11, 10)}
+
+
+def ct_campaign_log(op: str, path: str, *, role: str = "estimation",
+                    engine: CTEngine | None = None, noise_lambda: float = 0.003,
+                    n_r: int | None = None) -> BenchRun:
+    """One experiment of the sample campaign's plan, run on the continuous-time engine.
+
+    The PRBS design, seeds and lead of ``cli/make_sample_data.sh`` (``n_r`` overrides the
+    clock multiple); the bench's default sensors with EGO noise ``noise_lambda``. The
+    benchmark ``benchmarks/bench_quality.py`` and the tests run this route:
+    ``design-prbs -> raw log -> afrid.preprocess -> afrid.fit``.
+    """
+    if role not in ("estimation", "validation"):
+        raise ValueError(f"role must be 'estimation' or 'validation', got {role!r}")
+    spec = path_spec(path)
+    ne, tr, fp = CT_POINTS[op]
+    amp, clock, order_est, order_val = CT_PLAN[spec.name]
+    center = tr if spec.name == "air" else fp
+    i = int(op[2:])
+    if role == "estimation":
+        order, seed = order_est, 2**order_est - 1
+        noise_seed = (100 if spec.name == "air" else 200) + i
+    else:
+        order, seed = order_val, (37 if spec.name == "air" else 91) * i
+        noise_seed = (300 if spec.name == "air" else 400) + i
+    design = design_prbs(timing=engine_timing(ne), signal=spec.input, order=order,
+                         levels=(center - amp, center + amp), n_r=n_r or clock, lead=10.0,
+                         seed=seed)
+    return run_ct_bench(excitation_frame(design), op=op, engine=engine,
+                        config=BenchConfig(seed=noise_seed, noise_lambda=noise_lambda),
+                        source=f"{role} {op}/{path}")
