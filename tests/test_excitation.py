@@ -207,3 +207,51 @@ def test_cli_level_usage_errors(args, tmp_path):
     res = CliRunner().invoke(main, ["design-prbs", "--speed", "1000", "--signal", "tr",
                                     "--order", "5", *args, "-o", str(tmp_path / "x.parquet")])
     assert res.exit_code == 2
+
+
+# --- slow modes (issue 11 item 6) -----------------------------------------------------------
+def _fuel_design(n_r: int, order: int = 11):
+    from afrid.excitation import design_prbs
+    from afrid.timing import engine_timing
+
+    return design_prbs(timing=engine_timing(1000), signal="fp", order=order,
+                       levels=(3.5, 4.0), n_r=n_r)
+
+
+@pytest.mark.parametrize("n_r", [1, 2, 4])
+def test_power_below_against_the_sinc_squared_spectrum(n_r):
+    # a PRBS of clock T_c has the spectrum of a random binary wave, sinc^2(f T_c), up to the
+    # sampling: below f_c << 1 / T_c the share is 2 f_c T_c (first-order), here within 6 %
+    from afrid.excitation import power_below
+
+    f_c = 0.2
+    share = power_below(_fuel_design(n_r), f_c)
+    assert share == pytest.approx(2 * f_c * n_r * 0.1, rel=0.06)
+
+
+def test_slow_mode_suggests_a_longer_clock_and_a_longer_period():
+    from afrid.excitation import slow_mode
+
+    s = slow_mode(_fuel_design(1), 0.45)
+    assert s.suggested_n_r == 2 and s.suggested_share >= s.target > s.share
+    assert "--clock-multiple 2 puts 14.0 %" in s.describe()
+    enough = slow_mode(_fuel_design(2), 0.45)
+    assert enough.suggested_n_r is None and "enough" in enough.describe()
+    short = slow_mode(_fuel_design(1, order=4), 4.0)  # 1.5 s period for a 4 s mode
+    assert not short.period_ok and "raise --order" in short.describe()
+
+
+def test_design_prbs_reports_the_slow_mode(tmp_path):
+    from click.testing import CliRunner
+
+    from afrid.cli import main
+    from afrid.files import read_table
+
+    out = tmp_path / "exc.parquet"
+    r = CliRunner().invoke(main, ["design-prbs", "--speed", "1000", "--signal", "fp",
+                                  "--center", "3.759", "--amplitude", "0.25", "--n-r", "1",
+                                  "--order", "11", "--slow-tau", "0.45", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "7.0 % of the PRBS power lies below the corner" in r.stderr
+    meta = read_table(out).meta
+    assert meta["n_r"] == 1 and meta["slow_mode"]["suggested_n_r"] == 2

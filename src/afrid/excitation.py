@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -39,13 +39,16 @@ __all__ = [
     "excitation_psd",
     "model_rate_signal",
     "lambda_range",
+    "SLOW_MODE_SHARE",
+    "SlowMode",
+    "power_below",
+    "slow_mode",
 ]
 
 #: longest register scipy.signal.max_len_seq takes
 MAX_ORDER = 32
-#: excitation signal -> path it excites
-#: longest register scipy.signal.max_len_seq takes
-MAX_ORDER = 32
+#: share of the PRBS power below a slow mode's corner that excites it (docs/excitation.md)
+SLOW_MODE_SHARE = 0.12
 
 
 def clock_multiple(
@@ -469,3 +472,88 @@ def lambda_range(design: PrbsDesign, *, gain: float, steady_output: float,
                lambda_e * steady_output / (steady_output - dy))
     return min(lam), max(lam)
 
+
+
+def power_below(design: PrbsDesign, frequency: float) -> float:
+    """Share of the PRBS's power (about its mean) below ``frequency`` [Hz].
+
+    From the periodogram of one period of the command at the model rate (exact for a periodic
+    signal: its power sits on the harmonics of ``1 / period``); the lead is left out.
+    """
+    frequency = positive(frequency, "frequency", error=DesignError, unit="Hz")
+    bits = prbs_bits(design.order, design.seed)
+    x = np.repeat(np.where(bits > 0, 1.0, -1.0), design.n_r)
+    x = x - x.mean()
+    power = np.abs(np.fft.rfft(x)) ** 2
+    f = np.fft.rfftfreq(x.size, design.sample_time)
+    power[0] = 0.0
+    return float(power[f < frequency].sum() / power.sum())
+
+
+@dataclass(frozen=True, kw_only=True)
+class SlowMode:
+    """How well a design excites a mode with time constant ``tau`` [s] (docs/excitation.md).
+
+    ``corner`` is ``1 / (2 pi tau)``; ``share`` the PRBS power below it; ``suggested_n_r``
+    the smallest clock multiple (``>= n_r``) that puts at least ``target`` of the power below
+    the corner, with its ``suggested_share`` (``None`` when even 4 x ``n_r`` does not);
+    ``period_ok`` whether one period covers ``5 tau`` (the mode settles within a period).
+    """
+
+    tau: float
+    corner: float
+    n_r: int
+    share: float
+    target: float
+    suggested_n_r: int | None
+    suggested_share: float | None
+    period_ok: bool
+
+    def describe(self) -> str:
+        line = (f"slow mode tau = {self.tau:g} s (corner {self.corner:.3g} Hz): "
+                f"{100 * self.share:.1f} % of the PRBS power lies below the corner "
+                f"with --clock-multiple {self.n_r}")
+        if self.share >= self.target:
+            line += f" (>= {100 * self.target:g} %: enough)"
+        elif self.suggested_n_r is not None:
+            line += (f"; --clock-multiple {self.suggested_n_r} puts "
+                     f"{100 * self.suggested_share:.1f} % there (target "
+                     f"{100 * self.target:g} %)")
+        else:
+            line += (f"; no clock multiple up to {4 * self.n_r} reaches "
+                     f"{100 * self.target:g} %: lengthen the period (--order)")
+        if not self.period_ok:
+            line += f"; the period is shorter than 5 tau = {5 * self.tau:g} s: raise --order"
+        return line
+
+
+def slow_mode(design: PrbsDesign, tau: float, *, target: float = SLOW_MODE_SHARE
+              ) -> SlowMode:
+    """The PRBS power below the slowest expected mode's corner, and a clock multiple for it.
+
+    For a PRBS of clock ``T_c`` the share below a corner ``f_c << 1 / T_c`` is about
+    ``2 f_c T_c``, so doubling the clock multiple doubles it (and halves the power near the
+    model's Nyquist frequency). The default ``target`` comes from a measurement on the
+    continuous-time engine's fuel path (docs/excitation.md).
+
+    Examples
+    --------
+    >>> d = design_prbs(timing=engine_timing(1000), signal="fp", order=11, levels=(3.5, 4.0),
+    ...                 n_r=1)
+    >>> s = slow_mode(d, 0.45)
+    >>> round(s.corner, 3), round(100 * s.share, 1), s.suggested_n_r, round(s.suggested_share, 3)
+    (0.354, 7.0, 2, 0.14)
+    """
+    tau = positive(tau, "slow time constant", error=DesignError, unit="s")
+    corner = 1.0 / (2.0 * math.pi * tau)
+    share = power_below(design, corner)
+    suggested = suggested_share = None
+    if share < target:
+        for n_r in range(design.n_r + 1, 4 * design.n_r + 1):
+            trial = power_below(replace(design, n_r=n_r), corner)
+            if trial >= target:
+                suggested, suggested_share = n_r, trial
+                break
+    return SlowMode(tau=tau, corner=corner, n_r=design.n_r, share=share, target=target,
+                    suggested_n_r=suggested, suggested_share=suggested_share,
+                    period_ok=design.period >= 5.0 * tau)

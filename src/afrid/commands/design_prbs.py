@@ -26,6 +26,8 @@ _EXAMPLES = examples(
     "afrid design-prbs --speed 1000 --signal fp --center 3.759 --lambda-band 0.92 1.08 \\",
     "    --gain 0.0031 --steady-output 0.0103 --settle 200 --lead 10 --plot plots \\",
     "    --json -o exc.parquet",
+    "afrid design-prbs --speed 1000 --signal fp --center 3.759 --amplitude 0.25 --n-r 1 \\",
+    "    --order 11 --slow-tau 0.45 -o exc.parquet",
 )
 
 _POSITIVE = Number(0.0, min_open=True)
@@ -60,7 +62,7 @@ _POSITIVE = Number(0.0, min_open=True)
               help="Steady mass ma_e (air) or mf_e (fuel) [g/cyl] for --lambda-band.")
 @click.option("--lambda-e", type=_POSITIVE, default=1.0, show_default=True,
               help="Steady lambda for --lambda-band.")
-@click.option("--clock-multiple", "n_r", type=click.IntRange(min=1), default=None,
+@click.option("--clock-multiple", "--n-r", "n_r", type=click.IntRange(min=1), default=None,
               metavar="NR", show_default="the smallest the clock rule allows",
               help="n_r with T_c = NR * T.")
 @click.option("--rate", type=_POSITIVE, default=None, metavar="HZ",
@@ -70,6 +72,10 @@ _POSITIVE = Number(0.0, min_open=True)
               help="Seconds at the mid level first (the steady segment).")
 @click.option("--seed", type=int, default=None, show_default="all ones",
               help="Initial register state, 1..2^N-1.")
+@click.option("--slow-tau", type=_POSITIVE, default=None, metavar="S",
+              help="Slowest expected time constant [s] (e.g. the fuel film, 0.45 s at 1000 "
+                   "1/min): report the PRBS power below its corner 1/(2 pi S) and the clock "
+                   "multiple that puts enough there.")
 @max_samples_option()
 @plot_option("prbs-psd.png, the power spectral density (as the paper's Fig. 10)")
 @json_option("the design")
@@ -77,7 +83,7 @@ _POSITIVE = Number(0.0, min_open=True)
 @handle_errors
 def command(ne, signal, cylinders, banks, revs_per_cycle, sample_time, order, settle, low,
             high, center, amplitude, lambda_band, gain, steady_output, lambda_e, n_r, rate,
-            periods, lead, seed, max_samples, plot_dir, as_json, output):
+            periods, lead, seed, slow_tau, max_samples, plot_dir, as_json, output):
     """Design a maximum-length PRBS between two levels for one operating point.
 
     The clock period T_c = NR * T is the smallest multiple of the model sample time longer
@@ -111,10 +117,20 @@ def command(ne, signal, cylinders, banks, revs_per_cycle, sample_time, order, se
     if gain is not None and steady_output is not None:
         meta["lambda_range"] = list(lambda_range(design, gain=gain, steady_output=steady_output,
                                                  lambda_e=lambda_e))
+    slow = None
+    if slow_tau is not None:
+        from ..excitation import slow_mode
+
+        slow = slow_mode(design, slow_tau)
+        meta["slow_mode"] = {"tau": slow.tau, "corner": slow.corner, "share": slow.share,
+                             "target": slow.target, "suggested_n_r": slow.suggested_n_r,
+                             "suggested_share": slow.suggested_share}
     info(design.describe())
     if "lambda_range" in meta:
         lo, hi = meta["lambda_range"]
         info(f"steady lambda at the levels {lo:.4f} .. {hi:.4f}")
+    if slow is not None:
+        info(slow.describe())
     info(f"{len(frame)} rows -> {display_name(output, output=True)}")
     write_table(frame, output, kind="excitation", meta=meta)
     if as_json:
