@@ -15,7 +15,7 @@ from afrid.files import read_table, write_table
 from afrid.paper import bench_engine
 from afrid.paths import LTH
 from afrid.preprocess import antialias_filter, downsample_held, preprocess
-from afrid.timing import engine_timing
+from afrid.timing import EngineGeometry, engine_timing
 
 ENGINE = bench_engine()
 
@@ -193,7 +193,7 @@ def test_stacked_experiments_equal_separate_ones(air_op1):
     fuel = _run("OP4", "fuel", order=6)
     a = air_op1.frame.assign(op="OP1", path="air")
     b = fuel.frame.assign(op="OP4", path="fuel")
-    both = preprocess(pd.concat([a, b], ignore_index=True), cylinders=6)
+    both = preprocess(pd.concat([a, b], ignore_index=True), geometry=EngineGeometry())
     assert list(both.experiments) == ["OP1/air", "OP4/fuel"]
     alone = preprocess(fuel.frame, op="OP4", path="fuel")
     got = both.frame[both.frame["op"] == "OP4"].reset_index(drop=True)

@@ -32,7 +32,7 @@ import pandas as pd
 
 from .errors import DataError, SchemaError
 from .paths import LTH, path_spec
-from .timing import engine_timing
+from .timing import EngineGeometry
 from .validators import RAW_LOG_RTOL, positive, time_step, whole_ratio
 
 __all__ = [
@@ -311,69 +311,22 @@ def _whole_cycle_mean(x: np.ndarray, cycle: float) -> float:
     return float(np.mean(x[x.size - n :]))
 
 
-def preprocess_experiment(
-    frame: pd.DataFrame,
-    *,
-    op: str,
-    path: str,
-    sample_time: float = 0.1,
-    cylinders: int = 6,
-    revs_per_cycle: int = 2,
-    banks: int = 2,
-    steady: tuple[float, float] | None = None,
-    ma_e: float | None = None,
-    max_gap: float = 0.02,
-    min_steady: float = 1.0,
-    source: str = "raw log",
-    lth: float = LTH,
-) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Preprocess one experiment (one operating point, one path); see the module docstring.
+@dataclass(frozen=True)
+class _Raw:
+    """The checked channels of one raw experiment at the log rate."""
 
-    Parameters
-    ----------
-    frame
-        ``time, ne, tr, fp, lambda`` and optionally ``maf`` [g/s].
-    op, path
-        Labels of the experiment (``"OP1"``, ``"air"`` or ``"fuel"``).
-    sample_time
-        Model sample time ``T`` [s]; the log's rate must be a whole multiple of ``1 / T``.
-    cylinders, revs_per_cycle, banks
-        Engine geometry (engine cycle for ``ma_e``; lowest firing frequency for the filter
-        check).
-    steady
-        ``(start, end)`` [s] of the steady window; default the leading segment before the
-        excited command first changes.
-    ma_e
-        Steady air mass [g/cyl]; default from ``maf``.
-    max_gap
-        Longest NaN gap [s] in a measured channel that is filled (with a warning).
-    min_steady
-        Shortest steady window [s] accepted.
+    time: np.ndarray
+    rate: float
+    cols: Mapping[str, np.ndarray]
+    source: str
 
-    Returns
-    -------
-    (pandas.DataFrame, dict)
-        The table at ``T`` and the experiment's steady state (``ne_e, tr_e, fp_e, lambda_e,
-        ma_e, mf_e`` and where they came from).
 
-    Raises
-    ------
-    SchemaError, DataError
-        Missing columns, bad time stamps, NaN gaps, lambda <= 0, no steady segment, a maf in
-        the wrong units.
-    """
-    spec = path_spec(path)
-    u_name = spec.input
+def _read_raw(frame: pd.DataFrame, source: str, max_gap: float) -> _Raw:
+    """Columns, time axis, commands without NaN, repaired gaps, lambda and ne > 0."""
     time = _column(frame, "time", source)
     rate = _check_time(time, source)
-    factor = _factor(rate, sample_time, source)
-    n = time.size
-    n_out = n // factor
-    if n_out < 2:
-        raise DataError(f"{source}: shorter than two model samples ({n} rows at {rate:g} Hz)")
-    cols: dict[str, np.ndarray] = {}
-    for name in ("ne", "tr", "fp", "lambda"):
-        cols[name] = _column(frame, name, source)
+    cols: dict[str, np.ndarray] = {name: _column(frame, name, source)
+                                   for name in ("ne", "tr", "fp", "lambda")}
     if "maf" in frame.columns:
         cols["maf"] = _column(frame, "maf", source)
     for name in HELD:
@@ -397,66 +350,71 @@ def preprocess_experiment(
     if not np.all(cols["ne"] > 0):
         i = int(np.flatnonzero(~(cols["ne"] > 0))[0])
         raise DataError(f"{source}: ne must be > 0 1/min, got {cols['ne'][i]:g} at row {i}")
+    return _Raw(time=time, rate=rate, cols=cols, source=source)
 
-    # --- steady state ----------------------------------------------------------------------
+
+def _steady_slice(raw: _Raw, command: str, steady: tuple[float, float] | None,
+                  min_steady: float) -> tuple[slice, str]:
+    """The steady window's rows (given, or the lead before ``command`` changes)."""
     if steady is None:
-        start, end = steady_window(time, cols[u_name])
-        origin = f"leading segment before {u_name} changes"
+        start, end = steady_window(raw.time, raw.cols[command])
+        origin = f"leading segment before {command} changes"
     else:
         start, end = float(steady[0]), float(steady[1])
         origin = "given window"
-    i0 = int(np.searchsorted(time, start - 0.5 / rate))
-    i1 = int(np.searchsorted(time, end - 0.5 / rate))
-    if (i1 - i0) / rate < min_steady:
+    i0 = int(np.searchsorted(raw.time, start - 0.5 / raw.rate))
+    i1 = int(np.searchsorted(raw.time, end - 0.5 / raw.rate))
+    if (i1 - i0) / raw.rate < min_steady:
         raise DataError(
-            f"{source}: no steady segment: the steady window ({origin}) lasts "
-            f"{(i1 - i0) / rate:.4g} s, at least {min_steady:g} s are needed; record a "
+            f"{raw.source}: no steady segment: the steady window ({origin}) lasts "
+            f"{(i1 - i0) / raw.rate:.4g} s, at least {min_steady:g} s are needed; record a "
             "steady lead (afrid design-prbs --lead) or give --steady START END"
         )
-    win = slice(i0, i1)
-    ne_e = float(np.mean(cols["ne"][win]))
-    timing = engine_timing(ne_e, cylinders=cylinders, revs_per_cycle=revs_per_cycle,
-                           banks=banks)
-    cycle = timing.t_cyc * rate
-    lambda_e = _whole_cycle_mean(lam[win], cycle)
-    tr_e = _held_mean(cols["tr"][win])
-    fp_e = _held_mean(cols["fp"][win])
-    ma_source = "option"
-    if ma_e is None:
-        if "maf" not in cols:
-            raise DataError(
-                f"{source}: no 'maf' column to take the steady air mass from; give --ma-e "
-                "(g/cyl)"
-            )
-        ma_e = _whole_cycle_mean(cols["maf"][win], cycle) * timing.t_cyc / cylinders
-        ma_source = "maf over whole engine cycles"
-        lo, hi = MA_E_RANGE
-        if not lo <= ma_e <= hi:
-            raise DataError(
-                f"{source}: column 'maf' gives a steady air mass of {ma_e:.4g} g/cyl at "
-                f"{ne_e:.5g} 1/min, outside the plausible {lo:g}..{hi:g} g/cyl: maf must be in "
-                "g/s (is it in kg/s, mg/s or kg/h?); convert it (kg/h / 3.6 = g/s) or give "
-                "--ma-e"
-            )
-    else:
+    return slice(i0, i1), origin
+
+
+def _steady_air_mass(raw: _Raw, win: slice, ne_e: float, geometry: EngineGeometry,
+                     ma_e: float | None) -> tuple[float, str]:
+    """``ma_e`` from maf over whole engine cycles (or the given value), plausibility-checked."""
+    if ma_e is not None:
         ma_e = float(ma_e)
         if not (math.isfinite(ma_e) and ma_e > 0):
             raise DataError(f"ma_e must be > 0 g/cyl, got {ma_e!r}")
-    mf_e = ma_e / (lth * lambda_e)
+        return ma_e, "option"
+    if "maf" not in raw.cols:
+        raise DataError(
+            f"{raw.source}: no 'maf' column to take the steady air mass from; give --ma-e "
+            "(g/cyl)"
+        )
+    timing = geometry.timing(ne_e)
+    ma_e = (_whole_cycle_mean(raw.cols["maf"][win], timing.t_cyc * raw.rate) * timing.t_cyc
+            / geometry.cylinders)
+    lo, hi = MA_E_RANGE
+    if not lo <= ma_e <= hi:
+        raise DataError(
+            f"{raw.source}: column 'maf' gives a steady air mass of {ma_e:.4g} g/cyl at "
+            f"{ne_e:.5g} 1/min, outside the plausible {lo:g}..{hi:g} g/cyl: maf must be in "
+            "g/s (is it in kg/s, mg/s or kg/h?); convert it (kg/h / 3.6 = g/s) or give "
+            "--ma-e"
+        )
+    return ma_e, "maf over whole engine cycles"
 
-    # --- filter and down-sample ------------------------------------------------------------
-    filt = antialias_filter(rate, sample_time)
-    out: dict[str, np.ndarray] = {"time": time[0] + np.arange(n_out) * sample_time}
+
+def _down_sample(raw: _Raw, filt: AntiAliasFilter, n_out: int) -> dict[str, np.ndarray]:
+    """Every channel at the model rate: measured ones filtered, held ones interval means."""
+    out: dict[str, np.ndarray] = {"time": raw.time[0] + np.arange(n_out) * filt.sample_time}
     for name in ("ne", "tr", "fp", "lambda", "maf"):
-        if name not in cols:
-            continue
-        if name in HELD:
-            out[name] = downsample_held(cols[name], factor, n_out)
-        else:
-            out[name] = downsample_measured(cols[name], filt, n_out)
-    ne_min = float(np.min(out["ne"]))
-    f_low = engine_timing(ne_min, cylinders=cylinders, revs_per_cycle=revs_per_cycle,
-                          banks=banks).bank_firing_frequency
+        if name in raw.cols:
+            out[name] = (downsample_held(raw.cols[name], filt.factor, n_out) if name in HELD
+                         else downsample_measured(raw.cols[name], filt, n_out))
+    return out
+
+
+def _firing_attenuation(ne: np.ndarray, filt: AntiAliasFilter, geometry: EngineGeometry,
+                        source: str) -> tuple[float, float]:
+    """Lowest firing frequency in the data and the filter's attenuation there (>= 40 dB)."""
+    ne_min = float(np.min(ne))
+    f_low = geometry.timing(ne_min).bank_firing_frequency
     att = -float(filt.response_db([f_low])[0])
     if att < MIN_STOPBAND_DB:
         raise DataError(
@@ -465,23 +423,93 @@ def preprocess_experiment(
             f"by the anti-alias filter (stopband from {filt.f_stop:g} Hz); the engine is too "
             "slow for this sample time"
         )
+    return f_low, att
+
+
+def preprocess_experiment(
+    frame: pd.DataFrame,
+    *,
+    op: str,
+    path: str,
+    sample_time: float = 0.1,
+    geometry: EngineGeometry | None = None,
+    steady: tuple[float, float] | None = None,
+    ma_e: float | None = None,
+    max_gap: float = 0.02,
+    min_steady: float = 1.0,
+    source: str = "raw log",
+    lth: float = LTH,
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Preprocess one experiment (one operating point, one path); see the module docstring.
+
+    Parameters
+    ----------
+    frame
+        ``time, ne, tr, fp, lambda`` and optionally ``maf`` [g/s].
+    op, path
+        Labels of the experiment (``"OP1"``, ``"air"`` or ``"fuel"``).
+    sample_time
+        Model sample time ``T`` [s]; the log's rate must be a whole multiple of ``1 / T``.
+    geometry
+        Engine geometry (engine cycle for ``ma_e``; lowest firing frequency for the filter
+        check); default the paper's V6 with two banks.
+    steady
+        ``(start, end)`` [s] of the steady window; default the leading segment before the
+        excited command first changes.
+    ma_e
+        Steady air mass [g/cyl]; default from ``maf``.
+    max_gap
+        Longest NaN gap [s] in a measured channel that is filled (with a warning).
+    min_steady
+        Shortest steady window [s] accepted.
+
+    Returns
+    -------
+    (pandas.DataFrame, dict)
+        The table at ``T`` and the experiment's steady state (``ne_e, tr_e, fp_e, lambda_e,
+        ma_e, mf_e`` and where they came from).
+
+    Raises
+    ------
+    SchemaError, DataError
+        Missing columns, bad time stamps, NaN gaps, lambda <= 0, no steady segment, a maf in
+        the wrong units.
+    """
+    geometry = geometry or EngineGeometry()
+    spec = path_spec(path)
+    raw = _read_raw(frame, source, max_gap)
+    filt = antialias_filter(raw.rate, sample_time)
+    n_out = raw.time.size // _factor(raw.rate, sample_time, source)
+    if n_out < 2:
+        raise DataError(f"{source}: shorter than two model samples ({raw.time.size} rows at "
+                        f"{raw.rate:g} Hz)")
+    win, origin = _steady_slice(raw, spec.input, steady, min_steady)
+    ne_e = float(np.mean(raw.cols["ne"][win]))
+    lambda_e = _whole_cycle_mean(raw.cols["lambda"][win], geometry.timing(ne_e).t_cyc * raw.rate)
+    tr_e, fp_e = _held_mean(raw.cols["tr"][win]), _held_mean(raw.cols["fp"][win])
+    ma_e, ma_source = _steady_air_mass(raw, win, ne_e, geometry, ma_e)
+    mf_e = ma_e / (lth * lambda_e)
+    out = _down_sample(raw, filt, n_out)
+    f_low, att = _firing_attenuation(out["ne"], filt, geometry, source)
     lam_k = out["lambda"]
     if not np.all(lam_k > 0):
         raise DataError(f"{source}: the filtered lambda is not positive everywhere")
-    if path == "air":
+    # Eq. 13 / 14 for a steady lambda that is not exactly 1 (docs/preprocess.md)
+    if spec.name == "air":
         out["ma"] = ma_e * lam_k / lambda_e
     else:
         out["mf"] = mf_e * lambda_e / lam_k
     result = pd.DataFrame(out)
     result["op"] = op
     result["path"] = path
+    i0, i1 = win.start, win.stop
     exp = {
         "ne_e": ne_e, "tr_e": tr_e, "fp_e": fp_e, "lambda_e": lambda_e, "ma_e": ma_e,
-        "mf_e": mf_e, "u_e": tr_e if path == "air" else fp_e,
-        "y_e": ma_e if path == "air" else mf_e, "ma_e_source": ma_source,
-        "steady": [float(time[i0]), float(time[i0] + (i1 - i0) / rate)],
-        "steady_source": origin, "raw_rate": rate, "raw_rows": n, "source": source,
-        "lowest_firing_frequency": f_low, "attenuation_at_firing_db": att,
+        "mf_e": mf_e, "u_e": tr_e if spec.name == "air" else fp_e,
+        "y_e": ma_e if spec.name == "air" else mf_e, "ma_e_source": ma_source,
+        "steady": [float(raw.time[i0]), float(raw.time[i0] + (i1 - i0) / raw.rate)],
+        "steady_source": origin, "raw_rate": raw.rate, "raw_rows": int(raw.time.size),
+        "source": source, "lowest_firing_frequency": f_low, "attenuation_at_firing_db": att,
     }
     return result, exp
 

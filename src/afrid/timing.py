@@ -11,7 +11,31 @@ from dataclasses import dataclass
 from .errors import DesignError
 from .validators import positive, whole
 
-__all__ = ["EngineTiming", "engine_timing"]
+__all__ = ["EngineGeometry", "EngineTiming", "engine_timing"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EngineGeometry:
+    """What the timing needs besides the speed: cylinders, crank revolutions per cycle, banks.
+
+    Examples
+    --------
+    >>> EngineGeometry(cylinders=4, banks=1).timing(3000).t_seg
+    0.01
+    """
+
+    cylinders: int = 6
+    revs_per_cycle: int = 2
+    banks: int = 2
+
+    def __post_init__(self) -> None:
+        EngineTiming(ne=1000.0, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
+                     banks=self.banks)  # one check of the geometry, with the timing's errors
+
+    def timing(self, ne: float) -> EngineTiming:
+        """The engine timing at speed ``ne`` [1/min]."""
+        return EngineTiming(ne=ne, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
+                            banks=self.banks)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -61,17 +61,18 @@ def command(raw, op, path, sample_time, cylinders, banks, revs_per_cycle, steady
     check_outputs({"-o": output}, inputs=raw)
     from ..files import display_name, read_table, write_table
     from ..preprocess import merge, preprocess
+    from ..timing import EngineGeometry
 
     results = []
     for name in raw:
         table = read_table(name, kind="signals", min_rows=1)
         m = table.meta
-        kwargs = {
-            "cylinders": cylinders if cylinders is not None else m.get("cylinders", 6),
-            "banks": banks if banks is not None else m.get("banks", 2),
-            "revs_per_cycle": (revs_per_cycle if revs_per_cycle is not None
-                               else m.get("revs_per_cycle", 2)),
-        }
+        geometry = EngineGeometry(
+            cylinders=cylinders if cylinders is not None else m.get("cylinders", 6),
+            banks=banks if banks is not None else m.get("banks", 2),
+            revs_per_cycle=(revs_per_cycle if revs_per_cycle is not None
+                            else m.get("revs_per_cycle", 2)),
+        )
         if "experiments" in m:
             raise click.ClickException(
                 f"{table.source}: is already preprocessed (it has steady states in its "
@@ -80,7 +81,7 @@ def command(raw, op, path, sample_time, cylinders, banks, revs_per_cycle, steady
         t = sample_time if sample_time is not None else m.get("sample_time", 0.1)
         result = preprocess(
             table.frame, op=op, path=path, sample_time=t, steady=steady, ma_e=ma_e,
-            max_gap=max_gap, source=table.source, **kwargs,
+            max_gap=max_gap, source=table.source, geometry=geometry,
         )
         if "truth" in m:  # a bench log: keep what the bench knows, for tests and reports
             for e in result.experiments.values():
