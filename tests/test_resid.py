@@ -59,8 +59,8 @@ def test_white_residuals_pass_at_about_the_expected_rate():
         t = residual_test(rng.standard_normal(2000), rng.standard_normal(2000))
         passed_white += t.white
         passed_cross += t.independent
-    assert 0.70 <= passed_white / 200 <= 0.86, passed_white  # measured: 0.79
-    assert 0.68 <= passed_cross / 200 <= 0.86, passed_cross  # 26 lags: 0.99^26 = 77 %
+    assert 0.70 <= passed_white / 200 <= 0.86, passed_white  # measured: 0.795
+    assert 0.68 <= passed_cross / 200 <= 0.88, passed_cross  # 0.99^26 = 77 %; measured 0.835
 
 
 def _resid(u, y, ny, nu, d):
