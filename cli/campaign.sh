@@ -74,6 +74,7 @@ afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
     --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
     --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
     --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
+    --figure plots/network/air-steps-bands.png --figure plots/network/fuel-steps-bands.png \
     --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
     --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
     -o "$OUT/report.md"

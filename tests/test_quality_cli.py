@@ -134,3 +134,24 @@ def test_step_band_figure_artists():
     ys = poly.get_paths()[0].vertices[:, 1]
     assert ys.max() == pytest.approx(band.upper.max()) and ys.min() == pytest.approx(
         band.lower.min())
+
+
+def test_report_shows_gain_bands_and_residual_verdicts(fitted):
+    import pandas as pd
+
+    from afrid.paper import bench_engine, published_models
+    from afrid.report import campaign_report
+    from afrid.uncertainty import gain_band
+    from afrid.validate import METRIC_COLUMNS, model_comparison
+
+    (m,) = read_local_models(fitted)
+    comp = model_comparison([m], bench_engine(), published_models())
+    empty = pd.DataFrame(columns=[*METRIC_COLUMNS, "in_network"])
+    text = campaign_report(models=[m], published=published_models(), comparison=comp,
+                           metrics_global=empty, metrics_local=empty)
+    band = gain_band(m)
+    assert f"{band.lower:.5f}..{band.upper:.5f}" in text
+    verdicts = (m.quality["resid_white"], m.quality["resid_independent"])
+    assert f"whiteness passes for {int(verdicts[0])} of 1 models" in text
+    assert any(line.startswith("| path | op |") and "| gain_95 |" in line
+               for line in text.splitlines())

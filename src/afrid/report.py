@@ -33,6 +33,12 @@ def _table(frame: pd.DataFrame, formats: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
+def _verdict(passed: object) -> str:
+    if passed is None or (isinstance(passed, float) and math.isnan(passed)):
+        return ""
+    return "pass" if passed else "FAIL"
+
+
 def _params(m: LocalARX) -> str:
     a = " ".join(f"{x:.4f}" for x in m.a)
     b = " ".join(f"{x:.5f}" for x in m.b)
@@ -64,12 +70,33 @@ def campaign_report(
             "record; static gain against the bench engine's small-signal gain (a 0.01 % "
             "throttle or 0.001 ms step on the true network) and the published model's; step "
             f"response error: RMS over {STEP_SECONDS} s relative to the true final value.", ""]
+    comp = comp.copy()
+    if "gain_lower" in comp:
+        comp["gain_95"] = [f"{lo:.5f}..{hi:.5f}" if np.isfinite(lo) else ""
+                           for lo, hi in zip(comp["gain_lower"], comp["gain_upper"],
+                                             strict=True)]
+    for col in ("resid_white", "resid_independent"):
+        if col in comp:
+            comp[col] = [_verdict(v) for v in comp[col]]
     fmt = {"path": "", "op": "", "ny": "d", "nu": "d", "d": "d", "fit_percent": ".1f",
            "gain": ".5f"}
+    if "gain_95" in comp:
+        fmt["gain_95"] = ""
     if "true_gain" in comp:
         fmt.update(true_gain=".5f", gain_error_pct="+.2f", step_error_pct=".2f")
     fmt.update(pub_gain=".5f", pub_ny="d", pub_nu="d", pub_d="d")
+    if "resid_white" in comp:
+        fmt.update(resid_white="", resid_independent="")
     out += [_table(comp, fmt), ""]
+    if "resid_white" in comp:
+        white = int((comp["resid_white"] == "pass").sum())
+        indep = int((comp["resid_independent"] == "pass").sum())
+        both = int(((comp["resid_white"] == "FAIL") & (comp["resid_independent"] == "FAIL")
+                    ).sum())
+        out += [f"Residual tests on the validation data (99 %, lags 0-25; docs/"
+                f"identification.md): whiteness passes for {white} of {len(comp)} models, "
+                f"input cross-correlation for {indep}, {both} fail both. `gain_95` is the "
+                "static gain's 95 % confidence band (delta method).", ""]
     if "gain_error_pct" in comp:
         out += [f"Worst gain error {comp['gain_error_pct'].abs().max():.2f} %, worst step "
                 f"response error {comp['step_error_pct'].max():.2f} % (targets: 5 % each).", ""]

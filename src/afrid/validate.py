@@ -27,6 +27,7 @@ from .paths import path_spec
 from .resid import ResidualTest, input_records, model_residuals, residual_test
 from .signals import experiments
 from .simulate import simulate
+from .uncertainty import gain_band
 from .validators import check_sample_time, time_step
 
 __all__ = ["local_residual_test", "metrics", "ExperimentResult", "validate_table",
@@ -190,13 +191,19 @@ def step_error(model: LocalARX, true_response: np.ndarray, seconds: float = STEP
 
 def model_comparison(models: Sequence[LocalARX], engine: Network | None,
                      published: Sequence[LocalARX]) -> pd.DataFrame:
-    """One row per identified model: structure, fit, gains (identified, true, published)."""
+    """One row per identified model: structure, fit, gains (identified with its 95 % band,
+    true, published), the residual tests' verdicts."""
     pub = {(m.path, m.op): m for m in published}
     rows = []
     for m in models:
         row = {"path": m.path, "op": m.op, "ny": m.ny, "nu": m.nu, "d": m.d,
                "fit_percent": m.quality.get("fit_percent", math.nan),
-               "gain": m.static_gain, "max_pole": m.max_pole_modulus}
+               "gain": m.static_gain, "max_pole": m.max_pole_modulus,
+               "resid_white": m.quality.get("resid_white"),
+               "resid_independent": m.quality.get("resid_independent")}
+        if m.quality.get("cov"):
+            band = gain_band(m)
+            row.update(gain_lower=band.lower, gain_upper=band.upper)
         p = pub.get((m.path, m.op))
         if p is not None:
             row.update(pub_ny=p.ny, pub_nu=p.nu, pub_d=p.d, pub_gain=p.static_gain)
