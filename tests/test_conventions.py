@@ -33,7 +33,8 @@ def _options(cmd):
 
 def test_the_walk_covers_every_command():
     assert set(IDS) == {"design-prbs", "synth", "preprocess", "fit", "assemble", "validate",
-                        "simulate", "model paper", "inspect", "scenario", "import", "report"}
+                        "simulate", "model paper", "inspect", "scenario", "import", "report",
+                        "resid"}
 
 
 @pytest.mark.parametrize(("name", "cmd"), ALL, ids=IDS)
@@ -60,8 +61,8 @@ def test_figures_go_to_plot_dir(name, cmd):
 @pytest.mark.parametrize(("name", "cmd"), ALL, ids=IDS)
 def test_data_goes_to_o_with_stdout_as_default(name, cmd):
     outs = [p for p in _options(cmd) if "-o" in p.opts]
-    if name == "inspect":
-        assert not outs  # inspect writes no data: a table on stderr, JSON, figures
+    if name in ("inspect", "resid"):
+        assert not outs  # they write no data: a table on stderr, JSON, figures
         return
     (out,) = outs
     assert out.opts == ["-o", "--output"] and out.default == "-" and out.show_default is True

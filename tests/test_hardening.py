@@ -587,7 +587,10 @@ def test_a_broken_import_is_an_error_not_no_such_command(monkeypatch):
 def test_fit_prints_no_stray_numpy_warnings(tmp_path):
     res = run("fit", SAMPLE / "estimation" / "OP1-air.parquet", "--op", "OP1", "--path", "air",
               "--candidates", tmp_path / "c.parquet", "-o", tmp_path / "m.parquet")
-    assert res.exit_code == 0 and "warning" not in res.stderr, res.stderr
+    # the one warning OP1/air gives on purpose: its choice sits on the search's edge
+    stray = [ln for ln in res.stderr.splitlines()
+             if "warning" in ln and not ln.startswith("warning: the chosen structure has")]
+    assert res.exit_code == 0 and not stray, res.stderr
 
 
 def test_arrow_messages_are_one_line(tmp_path, net):

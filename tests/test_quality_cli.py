@@ -44,11 +44,12 @@ def test_fit_writes_residual_figures_and_covariance(fitted):
 
 
 def test_resid_command_prints_and_plots(fitted, tmp_path):
-    png = tmp_path / "r.png"
-    r = CliRunner().invoke(main, ["resid", str(fitted), VAL, "--plot", str(png), "--json"])
+    r = CliRunner().invoke(main, ["resid", "--model", str(fitted), VAL, "--plot",
+                                  str(tmp_path / "figs"), "--json"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
-    assert doc["op"] == "OP4" and len(doc["auto"]) == 26 and png.stat().st_size > 0
+    assert doc["op"] == "OP4" and len(doc["auto"]) == 26
+    assert (tmp_path / "figs" / "OP4-fuel-resid.png").exists()
     # the same figures from the library
     (m,) = read_local_models(fitted)
     from afrid.validate import local_residual_test
@@ -61,8 +62,8 @@ def test_resid_command_prints_and_plots(fitted, tmp_path):
 
 
 def test_resid_refuses_data_of_another_point(fitted):
-    r = CliRunner().invoke(main, ["resid", str(fitted), str(DATA / "validation" /
-                                                               "OP1-fuel.parquet")])
+    r = CliRunner().invoke(main, ["resid", "--model", str(fitted),
+                                  str(DATA / "validation" / "OP1-fuel.parquet")])
     assert r.exit_code == 1 and "holds no OP4/fuel experiment" in r.output
 
 
@@ -95,7 +96,7 @@ def test_inspect_shows_bands(fitted, tmp_path):
     net = tmp_path / "net.parquet"
     r = CliRunner().invoke(main, ["assemble", str(fitted), "-o", str(net)])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["inspect", str(net), "--json", "--level", "0.9",
+    r = CliRunner().invoke(main, ["inspect", "--model", str(net), "--json", "--level", "0.9",
                                   "--plot", str(tmp_path / "figs")])
     assert r.exit_code == 0, r.output
     (rec,) = json.loads(r.stdout)["models"]

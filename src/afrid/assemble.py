@@ -147,7 +147,8 @@ def _warn_residuals(models: Sequence[LocalARX]) -> None:
         warnings.warn(
             f"{len(bad)} local model(s) fail both residual tests (whiteness and input "
             f"cross-correlation, 99 %) on their validation data: {', '.join(bad)}; look at "
-            "'afrid resid MODEL DATA --plot FILE' (noise on lambda: try afrid fit --method oe)",
+            "'afrid resid --model FILE DATA --plot DIR' (noise on lambda: try afrid fit "
+            "--method oe)",
             ResidualWarning, stacklevel=3,
         )
 

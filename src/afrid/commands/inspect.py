@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from ._common import (
+    Number,
     check_outputs,
     echo_json,
     examples,
@@ -28,7 +29,7 @@ _EXAMPLES = examples(
 @plot_option("air-steps.png, fuel-steps.png (step responses, Fig. 6b / 7b), air-weights.png, "
              "fuel-weights.png (normalised weighting functions, Fig. 8 / 9), "
              "air-steps-bands.png, fuel-steps-bands.png (step responses with --level bands)")
-@click.option("--level", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+@click.option("--level", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
               default=0.95, show_default=True,
               help="Confidence level of the gain, time-constant and step-response bands.")
 @handle_errors
@@ -50,7 +51,6 @@ def command(model_path: str, as_json: bool, plot_dir: str | None, level: float) 
                    "lth": net.lth, "models": summary_records(summary)})
     if plot_dir is not None:
         from ..plots import network_figures, save_figure
-
         from ..plots_quality import step_band_figure
 
         figures = network_figures(net)

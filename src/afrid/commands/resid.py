@@ -4,42 +4,49 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info
+from ._common import (
+    check_outputs,
+    echo_json,
+    examples,
+    handle_errors,
+    info,
+    json_option,
+    model_option,
+    plot_option,
+    plot_target,
+)
 
 __all__ = ["command"]
 
-_EXAMPLE = """
-\b
-Examples:
-  afrid fit OP1-fuel.parquet --op OP1 --path fuel -o OP1-fuel.model.parquet
-  afrid resid OP1-fuel.model.parquet sample_data/validation/OP1-fuel.parquet \\
-      --plot OP1-fuel.resid.png
-  afrid resid OP1-fuel.model.parquet val.parquet --json | jq .white
-"""
+_EXAMPLES = examples(
+    "afrid resid --model out/models/OP1-fuel.parquet sample_data/validation/OP1-fuel.parquet \\",
+    "    --plot plots",
+    "afrid resid --model out/network.parquet --op OP4 --path air \\",
+    "    sample_data/validation/OP4-air.parquet --json",
+)
 
 
-@click.command("resid", epilog=_EXAMPLE)
-@click.argument("model_path", metavar="MODEL")
+@click.command("resid", epilog=_EXAMPLES)
+@model_option("Local-model or network file; --op / --path pick one of its models.",
+              required=True)
 @click.argument("data_paths", metavar="DATA...", nargs=-1, required=True)
-@click.option("--op", default=None, help="Which model of MODEL (when it holds several).")
+@click.option("--op", default=None, help="Which model of the file (when it holds several).")
 @click.option("--path", "path", type=click.Choice(["air", "fuel"]), default=None,
-              help="Which path of MODEL (when it holds several).")
-@click.option("--plot", default=None, metavar="FILE",
-              help="Draw both correlations with their 99 % bounds into FILE (PNG, PDF, SVG).")
+              help="Which path of the file (when it holds several).")
 @click.option("--no-prefilter", is_flag=True,
               help="Use the held command as it is (for a model fitted with --no-prefilter).")
-@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
+@plot_option("OP-PATH-resid.png, both correlations with their 99 % bounds")
+@json_option("the residual figures")
 @handle_errors
-def command(model_path, data_paths, op, path, plot, no_prefilter, as_json) -> None:
+def command(model_path, data_paths, op, path, no_prefilter, plot_dir, as_json) -> None:
     """Whiteness of a local model's residuals on DATA and their cross-correlation with the
-    input, lags 0-25, with 99 % bounds and a pass / fail per test.
+    input, lags 0-25, with 99 % bounds and a pass / fail per test (table on stderr).
 
     The residuals are the model's prediction errors (one step ahead for a least-squares
     model, the free run for --method oe), from the measured initial conditions. See
     docs/identification.md, "Residual analysis".
     """
-    import json
-
+    check_outputs({"--json": "-" if as_json else None}, plot_dir=plot_dir)
     from ..errors import SchemaError
     from ..files import read_table
     from ..fit import experiment_from_table
@@ -64,17 +71,19 @@ def command(model_path, data_paths, op, path, plot, no_prefilter, as_json) -> No
          f"+-{test.auto_bound:.4f})")
     info(f"  input correlation: {verdict[test.independent]} ({test.cross_outside} lag(s) "
          f"outside +-{test.cross_bound:.4f})")
-    if plot:
+    if plot_dir is not None:
+        from ..plots import save_figure
         from ..plots_quality import residual_figure
 
-        fig = residual_figure(test, title=f"{m.path} path, {m.op}: residual analysis")
-        fig.savefig(plot, dpi=110)
-        info(f"wrote {plot}")
+        target = plot_target(plot_dir, f"{m.op}-{m.path}-resid.png")
+        save_figure(residual_figure(test, title=f"{m.path} path, {m.op}: residual analysis"),
+                    target)
+        info(f"wrote {target}")
     if as_json:
-        click.echo(json.dumps({
+        echo_json({
             "model": model_path, "op": m.op, "path": m.path, "data": list(data_paths),
             "n": test.n, "level": test.level, "white": test.white,
             "independent": test.independent, "auto": test.auto.tolist(),
             "cross": test.cross.tolist(), "auto_bound": test.auto_bound,
             "cross_bound": test.cross_bound,
-        }, indent=2))
+        })
