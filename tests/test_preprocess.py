@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -305,3 +307,43 @@ def test_cli_needs_op_and_path_for_a_plain_log(tmp_path, air_op1):
     write_table(air_op1.frame, raw, kind="signals")
     res = CliRunner().invoke(main, ["preprocess", str(raw), "-o", str(tmp_path / "o.parquet")])
     assert res.exit_code == 1 and "give --op and --path" in res.output
+
+
+# --- consistent prefiltering (issue 11 item 5) ----------------------------------------------
+def test_model_rate_counterpart_has_the_filters_response():
+    from scipy.signal import freqz
+
+    from afrid.preprocess import antialias_filter
+
+    filt = antialias_filter(1000.0, 0.1)
+    taps = filt.model_rate_taps()
+    assert taps.size == 61 and taps.sum() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(taps, taps[::-1], atol=1e-15)  # symmetric: zero phase
+    f = np.array([0.5, 1.0, 2.0, 3.0, 4.0, 4.5])
+    _, h = freqz(taps, worN=f, fs=10.0)
+    # within 0.01 dB of the raw-rate filter in the model's band (measured: 0.005 dB)
+    np.testing.assert_allclose(20 * np.log10(np.abs(h)), filt.response_db(f), atol=0.01)
+
+
+def test_prefilter_keeps_a_constant_and_the_length():
+    from afrid.preprocess import antialias_filter, prefilter
+
+    taps = antialias_filter(1000.0, 0.1).model_rate_taps()
+    x = np.r_[np.zeros(50), np.ones(100)]
+    y = prefilter(x, taps)
+    assert y.size == x.size
+    assert y[0] == pytest.approx(0.0, abs=1e-12) and y[-1] == pytest.approx(1.0, abs=1e-12)
+    # zero phase: the filtered step is odd about its centre, half-way between 49 and 50
+    np.testing.assert_allclose(y[40:50] + y[59:49:-1], 1.0, atol=1e-12)
+
+
+def test_the_fit_sees_the_filter_the_table_was_made_with(tmp_path):
+    from afrid.files import read_table
+    from afrid.fit import experiment_from_table
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    table = read_table(sample / "estimation" / "OP1-fuel.parquet", kind="signals")
+    exp = experiment_from_table(table, op="OP1", path="fuel")
+    assert exp.prefilter is not None and exp.prefilter.size == 61
+    assert not np.allclose(exp.du_seen, exp.du)
+    assert exp.du_seen.mean() == pytest.approx(exp.du.mean(), rel=1e-3)
