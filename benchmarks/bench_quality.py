@@ -10,11 +10,13 @@
 3. Speed: the default ARX search and ``--method oe`` at one point (6,000 + 2,000 samples of
    ``benchmarks/bench_fit.py``'s system), median of several runs (targets 0.1 s and 1 s).
 
-Run: ``python benchmarks/bench_quality.py [--quick]`` (``--quick`` skips part 1's variants).
+Run: ``python benchmarks/bench_quality.py [--quick | --speed]`` (``--quick``: part 1 with the
+default method only; ``--speed``: part 3 only).
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import time
@@ -94,6 +96,7 @@ def campaign_residuals() -> None:
 
 
 def speed(runs: int = 7) -> None:
+    """Wall time and the process's CPU time (the latter less sensitive to other jobs)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_fit import data
 
@@ -102,23 +105,27 @@ def speed(runs: int = 7) -> None:
     args = data()
     for name, kw, target in (("arx search", {}, 0.1),
                              ("oe search", {"refine": refine_candidates}, 1.0)):
-        times = []
+        wall, cpu = [], []
         for _ in range(runs + 1):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 search_structure(*args, **kw)
-            times.append(time.perf_counter() - t0)
-        med = statistics.median(times[1:])
-        print(f"speed {name}: median {med * 1e3:.0f} ms over {runs} runs, min "
-              f"{min(times[1:]) * 1e3:.0f} ms (target {target * 1e3:.0f} ms: "
-              f"{'ok' if med <= target else 'SLOW'})")
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        med, med_cpu = statistics.median(wall[1:]), statistics.median(cpu[1:])
+        verdict = "ok" if med <= target else "SLOW"
+        print(f"speed {name}: median {med * 1e3:.0f} ms wall, {med_cpu * 1e3:.0f} ms CPU "
+              f"over {runs} runs, min {min(wall[1:]) * 1e3:.0f} ms (target "
+              f"{target * 1e3:.0f} ms: {verdict}; load average {os.getloadavg()[0]:.1f})")
 
 
 def main() -> None:
-    quick = "--quick" in sys.argv
     np.seterr(all="ignore")
-    ct_engine_table({"default": {}} if quick else VARIANTS)
+    if "--speed" in sys.argv:
+        speed()
+        return
+    ct_engine_table({"default": {}} if "--quick" in sys.argv else VARIANTS)
     campaign_residuals()
     speed()
 

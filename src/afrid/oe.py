@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy.signal import lfilter, lfiltic
 
-from .arx import ArxEstimate, Candidate, _scaled_cond, _sim_figures
+from .arx import ArxEstimate, Candidate, _sim_figures
 
 __all__ = ["refine_oe", "refine_candidates", "SHORTLIST"]
 
@@ -118,11 +118,16 @@ def refine_oe(est: ArxEstimate, segs: list[tuple[np.ndarray, np.ndarray]], start
     sigma2 = ssr / (n - p)
     jtj = j.T @ j
     cov = sigma2 * np.linalg.pinv(jtj)
+    # condition number of the column-scaled Jacobian from its p x p Gram matrix (an SVD of
+    # the n x p Jacobian itself went to a threaded LAPACK: most of a refinement's time)
+    scale = np.sqrt(np.diag(jtj))
+    ev = np.linalg.eigvalsh(jtj / np.outer(scale, scale)) if np.all(scale > 0) else [0.0]
+    cond = math.sqrt(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return ArxEstimate(
         a=theta[:ny].copy(), b=np.concatenate((np.zeros(d), theta[ny:])), d=d,
         a_std=std[:ny].copy(), b_std=np.concatenate((np.zeros(d), std[ny:])),
-        sigma2=sigma2, ssr=ssr, n_est=n, cond=_scaled_cond(j), cov=cov, method="oe",
+        sigma2=sigma2, ssr=ssr, n_est=n, cond=cond, cov=cov, method="oe",
     )
 
 
