@@ -36,7 +36,7 @@ def fitted(tmp_path_factory):
 def test_fit_writes_residual_figures_and_covariance(fitted):
     (m,) = read_local_models(fitted)
     q = m.quality
-    assert q["method"] == "arx" and len(q["cov"]) == m.n_params ** 2
+    assert q["method"] == "arx" and len(q["cov"]) == m.n_params ** 2 and q["prefilter"] is True
     assert len(q["resid_auto"]) == 26 and q["resid_auto"][0] == pytest.approx(1.0)
     assert q["resid_auto_bound"] == pytest.approx(2.5758293 / np.sqrt(q["resid_n"]))
     meta = read_table(fitted).meta

@@ -242,7 +242,7 @@ def _records(data: list[Experiment], val: list[Experiment] | None, val_fraction:
                     val_u=[seen(e) for e in val], val_y=[e.dy for e in val])
 
 
-def _quality(result: SearchResult, rec: _Records) -> dict[str, Any]:
+def _quality(result: SearchResult, rec: _Records, prefilter: bool) -> dict[str, Any]:
     """The model's quality figures: validation fit, LS statistics, residual tests."""
     est = result.chosen
     start = result.ranges.lag if result.ranges is not None else max(est.ny, est.b.size)
@@ -260,6 +260,7 @@ def _quality(result: SearchResult, rec: _Records) -> dict[str, Any]:
         "sigma2": est.sigma2,
         "cov": est.cov.reshape(-1).tolist(),
         "method": est.method,
+        "prefilter": prefilter,
         **test.quality(),
     }
 
@@ -307,8 +308,9 @@ def fit_local_model(
     -------
     FitResult
         ``model`` (quality: ``ssr_sim``, ``fit_percent``, ``n_est``, ``n_val``, ``a_std``,
-        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``, ``cov``, ``method`` and the residual
-        tests ``resid_*``, :mod:`afrid.resid`), ``candidates``, ``figures``, ``search``.
+        ``b_std``, ``cond``, ``ssr_pred``, ``sigma2``, ``cov``, ``method``, ``prefilter`` and
+        the residual tests ``resid_*``, :mod:`afrid.resid`), ``candidates``, ``figures``,
+        ``search``.
 
     Raises
     ------
@@ -343,7 +345,7 @@ def fit_local_model(
         u_e=float(np.mean([e.u_e for e in data])), y_e=float(np.mean([e.y_e for e in data])),
         ne_e=float(np.mean([e.ne_e for e in data])), tr_e=float(np.mean([e.tr_e for e in data])),
         op=first.op, path=first.path, sample_time=first.sample_time,
-        quality=_quality(result, rec),
+        quality=_quality(result, rec, prefilter),
     )
     return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures),
                      search=result)

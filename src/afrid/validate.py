@@ -217,19 +217,22 @@ def model_comparison(models: Sequence[LocalARX], engine: Network | None,
 
 
 def local_residual_test(model: LocalARX, experiments: Sequence[Experiment], *,
-                        prefilter: bool = True) -> ResidualTest:
+                        prefilter: bool | None = None) -> ResidualTest:
     """The residual tests of a local model on experiments of its operating point and path.
 
     The residuals are the model's prediction errors (one-step for least squares, free run for
     output error: ``quality["method"]``) from the measured initial conditions, on the input
-    the fit saw (through the anti-alias filter's model-rate counterpart unless
-    ``prefilter=False``; afrid.fit). ``afrid resid`` and ``afrid validate`` show them.
+    the fit saw: through the anti-alias filter's model-rate counterpart if the model was
+    fitted so (``quality["prefilter"]``, default true; ``prefilter`` overrides; afrid.fit).
+    ``afrid resid`` shows them.
 
     Raises
     ------
     SchemaError
         An experiment of another operating point or path.
     """
+    if prefilter is None:
+        prefilter = bool(model.quality.get("prefilter", True))
     us, ys = [], []
     for e in experiments:
         if (e.op, e.path) != (model.op, model.path):

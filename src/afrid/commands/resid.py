@@ -34,7 +34,8 @@ _EXAMPLES = examples(
 @click.option("--path", "path", type=click.Choice(["air", "fuel"]), default=None,
               help="Which path of the file (when it holds several).")
 @click.option("--no-prefilter", is_flag=True,
-              help="Use the held command as it is (for a model fitted with --no-prefilter).")
+              help="Use the held command as it is; by default the command is seen as the fit "
+                   "saw it (the model's 'prefilter' figure).")
 @plot_option("OP-PATH-resid.png, both correlations with their 99 % bounds")
 @json_option("the residual figures")
 @handle_errors
@@ -63,7 +64,7 @@ def command(model_path, data_paths, op, path, no_prefilter, plot_dir, as_json) -
     (m,) = models
     exps = [experiment_from_table(read_table(p, kind="signals"), op=m.op, path=m.path)
             for p in data_paths]
-    test = local_residual_test(m, exps, prefilter=not no_prefilter)
+    test = local_residual_test(m, exps, prefilter=False if no_prefilter else None)
     verdict = {True: "pass", False: "FAIL"}
     info(f"{m.op}/{m.path} ({m.quality.get('method', 'arx')}), {test.n} residuals, "
          f"lags 0-{test.lags[-1]}, {100 * test.level:g} % bounds")
