@@ -8,12 +8,14 @@ engineer measured the PRBS secant gain within 3 % of the small-signal gain, the 
 estimation error at this noise level), and the validation fits of issue 4.
 """
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from afrid.assemble import assemble_network
+from afrid.arx import SearchEdgeWarning
+from afrid.assemble import ResidualWarning, assemble_network
 from afrid.bench import small_signal_response
 from afrid.files import read_table
 from afrid.fit import experiment_from_table, fit_local_model
@@ -25,14 +27,32 @@ OPS = [f"OP{i}" for i in range(1, 10)]
 
 
 @pytest.fixture(scope="module")
-def models():
+def fits():
     out = []
     for op in OPS:
         for path in ("air", "fuel"):
             table = read_table(DATA / "estimation" / f"{op}-{path}.parquet", kind="signals")
             exp = experiment_from_table(table, op=op, path=path)
-            out.append(fit_local_model([exp]).model)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", SearchEdgeWarning)
+                result = fit_local_model([exp])
+            out.append((result, [w for w in caught if w.category is SearchEdgeWarning]))
     return out
+
+
+@pytest.fixture(scope="module")
+def models(fits):
+    return [r.model for r, _ in fits]
+
+
+def test_every_widened_search_says_so(fits):
+    # the default ranges put 7 of the 18 choices on an edge (ny = 5 or nu = 4; measured):
+    # each warns once and its candidates table marks the widened rows
+    edged = [(r, w) for r, w in fits if r.search.edges]
+    assert len(edged) == 7, [(r.model.path, r.model.op) for r, _ in edged]
+    for r, w in fits:
+        assert len(w) == (1 if r.search.edges else 0)
+        assert r.candidates["widened"].any() == bool(r.search.edges)
 
 
 @pytest.fixture(scope="module")
@@ -49,16 +69,24 @@ def test_local_models_match_the_engine(models):
         assert step_error(m, r.response) < 0.05, (m.path, m.op)
 
 
+def _effective_delay(m) -> int:
+    """Leading input coefficients below 10 % of the largest count as delay."""
+    return int(np.argmax(np.abs(m.b) > 0.1 * np.max(np.abs(m.b))))
+
+
 def test_delays_follow_speed_on_the_fuel_path(models):
     # the fuel path's delays (3, 2, 1 samples at 1000, 1500, 2000 1/min) come out at the
-    # low and middle speed; at 2000 1/min a near-zero leading coefficient may shift d by one
-    d = {m.op: m.d for m in models if m.path == "fuel"}
+    # low and middle speed; the widened search may model a delay of 3 as d = 2 with a
+    # near-zero first coefficient, and at 2000 1/min a near-zero leading coefficient may
+    # shift d by one
+    d = {m.op: _effective_delay(m) for m in models if m.path == "fuel"}
     assert [d[op] for op in OPS[:6]] == [3, 3, 3, 2, 2, 2]
-    assert all(d[op] in (0, 1) for op in OPS[6:])
+    assert all(d[op] in (0, 1, 2) for op in OPS[6:])  # OP7's true b_2 is 3 % of b_3
 
 
 def _validate(models, tables, offsets):
-    net = assemble_network(models, fuel_ops=["OP1", "OP4", "OP9"], offsets=offsets)
+    with pytest.warns(ResidualWarning, match="fail both residual tests"):
+        net = assemble_network(models, fuel_ops=["OP1", "OP4", "OP9"], offsets=offsets)
     results = [r for t in tables for r in validate_table(net, t)]
     return metrics_frame(results).set_index(["path", "op"])["fit_percent"]
 
@@ -75,3 +103,15 @@ def test_global_offsets_beat_local_offsets_on_the_air_path(models, validation_ta
     glob = _validate(models, validation_tables, "global").loc["air"]
     local = _validate(models, validation_tables, "local").loc["air"]
     assert np.all(glob > local)  # the bias of Eq. 10 offsets under neighbouring weights
+
+
+def test_residual_tests_of_the_campaign(models):
+    # least-squares ARX on the bench's white EGO noise (output noise, coloured by the
+    # anti-alias filter): no one-step residual is white; the input cross-correlation passes
+    # on 5 fuel-path models, and the air path (the engine's throttle nonlinearity) fails it
+    # everywhere (measured; docs/identification.md)
+    white = sum(m.quality["resid_white"] for m in models)
+    independent = [m for m in models if m.quality["resid_independent"]]
+    assert white == 0
+    assert len(independent) == 5 and all(m.path == "fuel" for m in independent)
+    assert all(m.quality["resid_n"] == m.quality["n_val"] for m in models)
