@@ -1,0 +1,116 @@
+"""Drive logs as the identification sees them: counted samples, held-out part, stretches.
+
+A :class:`DriveLog` is one imported log (``afrid import``; a table holding several logs has a
+``log`` column and is split) with its :class:`~afrid.identify.selection.Selection`. The held
+out part is the last ``fraction`` of its counted time (:func:`holdout_mask`). A stretch is a
+contiguous run of counted samples (inside one region, or anywhere for validation); its
+:class:`~afrid.identify.twoinput.Record` carries up to ``warm`` samples before it, the measured
+inputs that bring the simulation into the stretch warm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..errors import DataError
+from ..files import Table
+from ..validators import check_sample_time, finite, time_step
+from .selection import DataRules, Selection, select_samples
+
+__all__ = ["REQUIRED", "DriveLog", "drive_logs", "holdout_mask", "stretches", "warm_start"]
+
+#: columns identification needs from ``afrid import``
+REQUIRED = ("time", "ne", "tr", "fp", "lambda")
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class DriveLog:
+    """One imported log, its sample time and the samples that count."""
+
+    name: str
+    frame: pd.DataFrame
+    sample_time: float
+    selection: Selection
+
+    def column(self, name: str) -> np.ndarray:
+        return self.frame[name].to_numpy(dtype=float)
+
+    @property
+    def keep(self) -> np.ndarray:
+        return self.selection.keep
+
+    def has(self, name: str) -> bool:
+        return name in self.frame.columns
+
+
+def drive_logs(table: Table, rules: DataRules | None = None) -> list[DriveLog]:
+    """The logs of an ``afrid import`` table (one per value of its ``log`` column).
+
+    Raises
+    ------
+    SchemaError
+        A required column is missing (``tr`` is, when the log had no throttle channel).
+    DataError
+        No sample time, or a non-uniform time axis.
+    """
+    for col in REQUIRED:
+        if col not in table.frame.columns:
+            hint = (" (the log has no throttle channel: map one with afrid import --map "
+                    "tr=CHANNEL)" if col == "tr" else "")
+            table.numeric(col)  # raises the one missing-column error
+            raise DataError(f"{table.source}: column {col!r} missing{hint}")
+    declared = table.meta.get("sample_time")
+    if declared is None:
+        raise DataError(f"{table.source}: no 'sample_time' in the metadata; is it the output of "
+                        "afrid import?")
+    ts = finite(declared, f"{table.source}: metadata 'sample_time'")
+    frame = table.frame
+    groups = ([(str(k), g) for k, g in frame.groupby("log", sort=False)]
+              if "log" in frame.columns else [(table.source, frame)])
+    out = []
+    for name, g in groups:
+        g = g.reset_index(drop=True)
+        where = table.source if name == table.source else f"{table.source} ({name})"
+        check_sample_time(time_step(g["time"].to_numpy(dtype=float), where), ts, where,
+                          "the metadata's sample_time")
+        out.append(DriveLog(name=where, frame=g, sample_time=ts,
+                            selection=select_samples(g, ts, rules)))
+    return out
+
+
+def holdout_mask(log: DriveLog, fraction: float) -> np.ndarray:
+    """The last ``fraction`` of the log's counted time (a cut at one instant)."""
+    idx = np.flatnonzero(log.keep)
+    out = np.zeros(log.keep.size, dtype=bool)
+    if fraction <= 0 or idx.size == 0:
+        return out
+    cut = idx[min(int(round((1.0 - fraction) * idx.size)), idx.size - 1)]
+    out[cut:] = True
+    return out
+
+
+def stretches(mask: np.ndarray, min_samples: int) -> list[tuple[int, int]]:
+    """``[(start, end)]`` of the runs of ``mask`` at least ``min_samples`` long."""
+    m = np.r_[False, np.asarray(mask, dtype=bool), False]
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)
+            if b - a >= min_samples]
+
+
+def warm_start(log: DriveLog, start: int, warm: int, columns: Sequence[str]) -> int:
+    """The first sample of the warm-up before ``start``: up to ``warm`` samples of the same
+    running segment with finite ``columns``."""
+    seg = log.frame["segment"].to_numpy() if log.has("segment") else None
+    first = start
+    while first > 0 and start - first < warm:
+        k = first - 1
+        if seg is not None and seg[k] != seg[start]:
+            break
+        if not all(np.isfinite(log.frame[c].iat[k]) for c in columns):
+            break
+        first = k
+    return first

@@ -1,0 +1,251 @@
+"""One region's local models: the joint two-input fit, its checks, the paper's two models.
+
+For a region (:class:`~afrid.identify.regions.GridPoint`) the stretches of the training data
+inside its cell are the records of :mod:`afrid.identify.twoinput`; the structure is chosen by
+free-run SSR on the last :data:`SELECTION_FRACTION` of every stretch, then estimated on whole
+stretches. The relative model becomes the paper's models with the physical scale of the
+tuner's facts (:mod:`afrid.identify.facts`): ``m_f,e = k_inj (fp_e - t_dead)``,
+``m_a,e = lambda_e L_th m_f,e``; the air model is ``m_a,e B_a / A_a`` (throttle to air mass),
+the fuel model ``-m_f,e B_f / A_f`` (pulse width to fuel mass).
+
+A path gets no model, with a message saying why and what would help, when the region has
+too little data, or the path's static gain is not determined to :data:`MAX_UNCERTAINTY`
+(the half width of its 95 % interval relative to the gain), or it has the wrong sign, or it
+is unstable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import IdentificationError
+from ..model import LocalARX
+from ..paths import LTH
+from .data import DriveLog, stretches, warm_start
+from .facts import EngineFacts
+from .regions import GridPoint
+from .twoinput import Record, TwoInputModel, fit_two_input, fit_percent, search_two_input
+from .twoinput import _residuals, _scored_y
+
+__all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
+           "fit_region", "region_records"]
+
+SELECTION_FRACTION = 0.3
+#: largest accepted half width of a static gain's 95 % interval, relative to the gain
+MAX_UNCERTAINTY = 0.25
+Z95 = 1.959964
+_SIGNS = {"air": 1.0, "fuel": -1.0}  # more throttle: leaner; more fuel: richer
+
+
+@dataclass(frozen=True, kw_only=True)
+class RegionSettings:
+    """Settings of the per-region fits (seconds, and the search ranges)."""
+
+    min_seconds: float = 20.0
+    min_stretch: float = 3.0
+    warm: float = 1.0
+    max_uncertainty: float = MAX_UNCERTAINTY
+    ny: tuple[int, int] = (1, 3)
+    nu: tuple[int, int] = (1, 2)
+    d_max_seconds: float = 0.45
+
+    def to_meta(self) -> dict[str, Any]:
+        return {"min_seconds": self.min_seconds, "min_stretch_s": self.min_stretch,
+                "warm_s": self.warm, "max_uncertainty": self.max_uncertainty,
+                "ny": list(self.ny), "nu": list(self.nu), "d_max_s": self.d_max_seconds}
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class RegionFit:
+    """The outcome at one region: the steady state, the joint model, the paper's models
+    (``None`` where refused) and the reasons."""
+
+    point: GridPoint
+    seconds: float
+    seconds_holdout: float
+    steady: Mapping[str, float] = field(default_factory=dict)
+    joint: TwoInputModel | None = None
+    models: Mapping[str, LocalARX | None] = field(default_factory=dict)
+    reasons: Mapping[str, str] = field(default_factory=dict)
+    figures: Mapping[str, Any] = field(default_factory=dict)
+
+
+def region_records(logs: Sequence[DriveLog], masks: Sequence[np.ndarray],
+                   steady: Mapping[str, float], *, min_stretch: int, warm: int,
+                   pieces: bool = False) -> list[Record] | tuple[list[Record], list[Record]]:
+    """Records of the stretches of ``masks`` in deviation from ``steady``.
+
+    With ``pieces``, every stretch is cut in an estimation and a selection record (the last
+    :data:`SELECTION_FRACTION`); returns both lists.
+    """
+    est, sel = [], []
+    for log, mask in zip(logs, masks, strict=True):
+        tr, fp, lam = log.column("tr"), log.column("fp"), log.column("lambda")
+        for a, b in stretches(mask, min_stretch):
+            cuts = [(a, b)]
+            if pieces:
+                c = b - int(round(SELECTION_FRACTION * (b - a)))
+                cuts = [(a, c), (c, b)]
+            for i, (s, e) in enumerate(cuts):
+                w = warm_start(log, s, warm, ("tr", "fp", "lambda"))
+                rec = Record(ua=tr[w:e] - steady["tr_e"], uf=fp[w:e] - steady["fp_e"],
+                             y=lam[w:e] / steady["lambda_e"] - 1.0, start=s - w)
+                if rec.n_scored >= 3:
+                    (sel if pieces and i == 1 else est).append(rec)
+    return (est, sel) if pieces else est
+
+
+def _steady(logs: Sequence[DriveLog], masks: Sequence[np.ndarray]) -> dict[str, float]:
+    cols = {"ne_e": "ne", "tr_e": "tr", "fp_e": "fp", "lambda_e": "lambda", "map_e": "MAP",
+            "gego_e": "Gego"}
+    out: dict[str, float] = {}
+    for key, col in cols.items():
+        vals = [log.column(col)[m] for log, m in zip(logs, masks, strict=True) if log.has(col)]
+        if vals and all(v.size for v in vals):
+            out[key] = float(np.mean(np.concatenate(vals)))
+    return out
+
+
+def _within_std(records: Sequence[Record], attr: str) -> float:
+    parts = [getattr(r, attr)[r.start:] - getattr(r, attr)[r.start:].mean() for r in records]
+    return float(np.std(np.concatenate(parts))) if parts else 0.0
+
+
+def _input_correlation(records: Sequence[Record]) -> float:
+    ua = np.concatenate([r.ua[r.start:] - r.ua[r.start:].mean() for r in records])
+    uf = np.concatenate([r.uf[r.start:] - r.uf[r.start:].mean() for r in records])
+    den = float(np.std(ua) * np.std(uf))
+    return float(np.mean(ua * uf) / den) if den > 0 else math.nan
+
+
+def _advice(path: str) -> str:
+    if path == "fuel":
+        return ("log this region with fuel excitation that does not follow the air: a fuel-trim "
+                "PRBS (e.g. +-3 %), or the closed-loop EGO correction on, and steady throttle")
+    return ("log this region with throttle movements around the cruise (small tip-ins and "
+            "tip-outs, +-0.5 % for a few seconds each) at steady speed")
+
+
+def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
+                settings: RegionSettings) -> str | None:
+    g, sd = joint.gain(path), joint.gain_std(path)
+    unit = "%" if path == "air" else "ms"
+    detail = (f"static gain {g:+.4g} +- {Z95 * sd:.2g} per {unit} (95 %), input std "
+              f"{figures[f'{path}_input_std']:.3g} {unit}, corr(tr, fp) "
+              f"{figures['input_correlation']:+.2f}, condition number {joint.cond:.3g}, "
+              f"{figures['seconds']:.1f} s")
+    if joint.max_pole(path) >= 1.0:
+        return f"unstable model ({detail}); {_advice(path)}"
+    if not (math.isfinite(sd) and abs(g) > 0):
+        return f"not identifiable ({detail}); {_advice(path)}"
+    if np.sign(g) != _SIGNS[path]:
+        return (f"wrong sign: lambda should fall with more {'fuel' if path == 'fuel' else 'air'}"
+                f" ({detail}); something else moves lambda here; {_advice(path)}")
+    if Z95 * sd > settings.max_uncertainty * abs(g):
+        return (f"too little information: the 95 % interval is +-{100 * Z95 * sd / abs(g):.0f} %"
+                f" of the gain, more than {100 * settings.max_uncertainty:.0f} % ({detail}); "
+                f"{_advice(path)}")
+    return None
+
+
+def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
+                 scale: float, quality: dict[str, Any], point: GridPoint,
+                 sample_time: float) -> LocalARX:
+    a, b = joint.coefficients(path)
+    a_std, b_std = joint.std(path)
+    sign = 1.0 if path == "air" else -1.0
+    u_e = steady["tr_e"] if path == "air" else steady["fp_e"]
+    g_rel, g_rel_sd = joint.gain(path), joint.gain_std(path)
+    q = {**quality, "a_std": a_std.tolist(), "b_std": (scale * b_std).tolist(),
+         "gain": sign * scale * g_rel, "gain_std": scale * g_rel_sd,
+         "gain_rel": g_rel, "gain_rel_std": g_rel_sd, "max_pole": joint.max_pole(path)}
+    return LocalARX(a=a, b=sign * scale * b, d=joint.structure.d_air if path == "air"
+                    else joint.structure.d_fuel, u_e=u_e,
+                    y_e=steady["ma_e"] if path == "air" else steady["mf_e"],
+                    ne_e=steady["ne_e"], tr_e=steady["tr_e"], op=point.op, path=path,
+                    sample_time=sample_time, quality=q)
+
+
+def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.ndarray],
+               holdout_logs: Sequence[DriveLog], holdout: Sequence[np.ndarray],
+               facts: EngineFacts, settings: RegionSettings, lth: float = LTH) -> RegionFit:
+    """Identify the region's local models (module docstring).
+
+    ``train`` and ``holdout`` are masks of the region's samples in ``logs`` and
+    ``holdout_logs``. Data that cannot carry a model give a :class:`RegionFit` without it and
+    with the reasons; nothing is raised for the data.
+    """
+    ts = logs[0].sample_time
+    n_min = max(int(round(settings.min_stretch / ts)), 3)
+    warm = int(round(settings.warm / ts))
+    seconds = sum(int(m.sum()) for m in train) * ts
+    seconds_ho = sum(int(m.sum()) for m in holdout) * ts
+    steady = _steady(logs, train)
+    refuse = lambda why: RegionFit(  # noqa: E731
+        point=point, seconds=seconds, seconds_holdout=seconds_ho, steady=steady,
+        models={"air": None, "fuel": None}, reasons={"air": why, "fuel": why})
+    in_stretches = sum(b - a for log_m in train for a, b in stretches(log_m, n_min)) * ts
+    if in_stretches < settings.min_seconds:
+        return refuse(
+            f"too little data: {in_stretches:.1f} s in stretches of {settings.min_stretch:g} s "
+            f"or more ({seconds:.1f} s in the cell), {settings.min_seconds:g} s needed; drive "
+            f"steadily at {point.ne:.0f} 1/min and {point.tr:.3g} % for a minute or more")
+    mf_e = float(facts.fuel_mass(steady["fp_e"]))
+    if mf_e <= 0:
+        return refuse(f"the mean pulse width {steady['fp_e']:.3f} ms is not above the dead time "
+                      f"{facts.dead_time:g} ms: check --dead-time")
+    steady["mf_e"] = mf_e
+    steady["ma_e"] = steady["lambda_e"] * lth * mf_e
+    est, sel = region_records(logs, train, steady, min_stretch=n_min, warm=warm, pieces=True)
+    records = region_records(logs, train, steady, min_stretch=n_min, warm=warm)
+    try:
+        structure, candidates = search_two_input(
+            est, sel, ny=settings.ny, nu=settings.nu,
+            d_max=max(1, int(round(settings.d_max_seconds / ts))))
+        joint = fit_two_input(records, structure, sample_time=ts)
+    except IdentificationError as exc:
+        return refuse(f"{exc} ({in_stretches:.1f} s)")
+    figures: dict[str, Any] = {
+        "seconds": in_stretches, "air_input_std": _within_std(records, "ua"),
+        "fuel_input_std": _within_std(records, "uf"),
+        "input_correlation": _input_correlation(records),
+        "fit_selection": float(candidates.loc[candidates["chosen"], "fit_percent"].iloc[0]),
+        "method": joint.method, "stretches": len(records),
+    }
+    ho = region_records(holdout_logs, holdout, steady, min_stretch=n_min, warm=warm)
+    if ho:
+        coef = (joint.a_air, joint.b_air, joint.a_fuel, joint.b_fuel)
+        figures["fit_holdout"] = fit_percent(_residuals(coef, ho, True), _scored_y(ho, True))
+    quality: dict[str, Any] = {
+        "seconds": in_stretches, "seconds_holdout": seconds_ho, "n_est": joint.n_rows,
+        "fit_percent_selection": figures["fit_selection"], "cond": joint.cond,
+        "lambda_e": steady["lambda_e"], "sigma2": joint.sigma2,
+    }
+    if "fit_holdout" in figures and math.isfinite(figures["fit_holdout"]):
+        quality["fit_percent"] = figures["fit_holdout"]
+        quality["n_val"] = int(sum(r.n_scored for r in ho))
+    if "map_e" in steady:
+        quality["map_e"] = steady["map_e"]
+        quality["implied_ve"] = facts.implied_ve(steady["ma_e"], steady["map_e"])
+    if "gego_e" in steady:
+        gego = np.concatenate([log.column("Gego")[m] for log, m in zip(logs, train, strict=True)
+                               if log.has("Gego")])
+        quality["ego_active"] = float(np.mean(np.abs(gego - 100.0) > 0.05))
+    models: dict[str, LocalARX | None] = {}
+    reasons: dict[str, str] = {}
+    for path in ("air", "fuel"):
+        why = _check_path(path, joint, figures, settings)
+        if why is None:
+            scale = steady["ma_e"] if path == "air" else mf_e
+            models[path] = _paper_model(path, joint, steady, scale, quality, point, ts)
+        else:
+            models[path] = None
+            reasons[path] = why
+    return RegionFit(point=point, seconds=in_stretches, seconds_holdout=seconds_ho,
+                     steady=steady, joint=joint, models=models, reasons=reasons,
+                     figures=figures)

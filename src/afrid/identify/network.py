@@ -1,0 +1,233 @@
+"""From drive logs to the network: regions, local fits, assembly, held-out validation.
+
+:func:`identify_network` is the whole stage behind ``afrid identify``: the data rules
+(:mod:`~afrid.identify.selection`), the grid (:mod:`~afrid.identify.regions`), one joint fit
+per region (:mod:`~afrid.identify.local`), the network with the paper's validity functions
+and offsets (:func:`afrid.assemble.assemble_network`), and the held-out figures of the
+network and of the naive baseline (:mod:`~afrid.identify.evaluate`).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..assemble import assemble_network
+from ..errors import DataError, IdentificationError, ModelError
+from ..model import LocalARX, Network
+from ..paths import LTH
+from .data import DriveLog, holdout_mask
+from .evaluate import Baseline, Evaluation, evaluate_network, fit_baseline, noise_ceiling
+from .facts import EngineFacts
+from .local import Z95, RegionFit, RegionSettings, fit_region
+from .regions import GridPoint, assign_regions, occupancy_grid, validity_widths
+
+__all__ = ["DELTA_SECONDS", "Identified", "identify_network"]
+
+#: throttle delay of the operating point: the paper's 5 samples of 0.1 s
+DELTA_SECONDS = 0.5
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Identified:
+    """Everything :func:`identify_network` found (the network is ``None`` when no path of
+    any region could be identified)."""
+
+    network: Network | None
+    regions: tuple[RegionFit, ...]
+    grid: tuple[GridPoint, ...]
+    grid_source: str
+    logs: tuple[DriveLog, ...]
+    holdout_logs: tuple[DriveLog, ...]
+    holdout_source: str
+    evaluation: Evaluation | None
+    baseline: Baseline | None
+    baseline_evaluation: Evaluation | None
+    ceiling: tuple[float, float, bool]
+    facts: EngineFacts
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fit_percent(self) -> float:
+        return self.evaluation.fit_percent if self.evaluation is not None else math.nan
+
+
+def _masks(logs, validate, fraction):
+    if validate:
+        return ([log.keep.copy() for log in logs], list(validate),
+                [log.keep.copy() for log in validate], "validation log")
+    ho = [holdout_mask(log, fraction) & log.keep for log in logs]
+    train = [log.keep & ~h for log, h in zip(logs, ho, strict=True)]
+    return train, list(logs), ho, f"last {100 * fraction:g} % of each log"
+
+
+def _assemble(fits: Sequence[RegionFit], delta: int, lth: float) -> Network:
+    models: list[LocalARX] = []
+    overrides: dict[tuple[str, str], dict[str, float]] = {}
+    for path in ("air", "fuel"):
+        present = [(f.point, f.models[path]) for f in fits if f.models.get(path) is not None]
+        if not present:
+            reasons = "; ".join(f"{f.point.op}: {f.reasons.get(path, '')}" for f in fits)
+            raise IdentificationError(
+                f"no region gave a {path}-path model, so there is no network to write "
+                f"({reasons or 'no region'})"
+            )
+        widths = validity_widths([p for p, _ in present],
+                                 [(m.ne_e, m.tr_e) for _, m in present])
+        for (_, m), w in zip(present, widths, strict=True):
+            models.append(m)
+            overrides[(path, m.op)] = w
+    try:
+        return assemble_network(models, delta=delta, overrides=overrides, offsets="global",
+                                lth=lth)
+    except ModelError as exc:
+        warnings.warn(f"{exc}; using each model's own (Eq. 10) offsets", stacklevel=3)
+        return assemble_network(models, delta=delta, overrides=overrides, offsets="local",
+                                lth=lth)
+
+
+def _region_of(logs: Sequence[DriveLog], grid: Sequence[GridPoint]) -> list[np.ndarray]:
+    return [assign_regions(grid, log.column("ne"), log.column("tr")) for log in logs]
+
+
+def identify_network(
+    logs: Sequence[DriveLog], *, facts: EngineFacts, grid: Sequence[GridPoint] | None = None,
+    validate: Sequence[DriveLog] | None = None, holdout: float = 0.3,
+    settings: RegionSettings | None = None, lth: float = LTH,
+    sigma_noise: float | None = None,
+) -> Identified:
+    """Identify the AFR network from drive logs.
+
+    Parameters
+    ----------
+    logs : sequence of DriveLog
+        Training logs (:func:`afrid.identify.data.drive_logs`), one sample time.
+    facts : EngineFacts
+        The engine facts that give the masses their scale.
+    grid : sequence of GridPoint, optional
+        The regions; default :func:`~afrid.identify.regions.occupancy_grid` of the training
+        data.
+    validate : sequence of DriveLog, optional
+        Held-out logs; without them the last ``holdout`` of each training log is held out.
+    holdout : float
+        Held-out share of each log's counted time, in (0, 1).
+    settings : RegionSettings, optional
+    lth : float
+        Stoichiometric air-fuel ratio.
+    sigma_noise : float, optional
+        Known lambda sensor noise for the noise ceiling (else estimated).
+
+    Returns
+    -------
+    Identified
+
+    Raises
+    ------
+    DataError
+        Logs of different sample times, nothing counted, a bad ``holdout``.
+    IdentificationError
+        No region gave a model of one of the paths.
+    """
+    settings = settings or RegionSettings()
+    logs = list(logs)
+    if not logs:
+        raise DataError("give at least one log")
+    ts = logs[0].sample_time
+    for log in [*logs, *(validate or [])]:
+        if not math.isclose(log.sample_time, ts, rel_tol=1e-6):
+            raise DataError(f"{log.name}: sample time {log.sample_time:g} s differs from "
+                            f"{logs[0].name} ({ts:g} s); import every log with one --rate")
+    if validate is None and not 0.0 < holdout < 1.0:
+        raise DataError(f"--holdout must be in (0, 1), got {holdout!r}")
+    train, ho_logs, ho, ho_source = _masks(logs, validate, holdout)
+    if sum(int(m.sum()) for m in train) == 0:
+        raise DataError("no counted training data: every sample was removed by the data rules "
+                        "(see the summary above)")
+    source = "user"
+    if grid is None:
+        ne = np.concatenate([log.column("ne")[m] for log, m in zip(logs, train, strict=True)])
+        tr = np.concatenate([log.column("tr")[m] for log, m in zip(logs, train, strict=True)])
+        grid = occupancy_grid(ne, tr, ts, min_seconds=settings.min_seconds)
+        source = "occupancy"
+    grid = tuple(grid)
+    reg_train = _region_of(logs, grid)
+    reg_ho = _region_of(ho_logs, grid)
+    fits = []
+    for h, point in enumerate(grid):
+        fits.append(fit_region(
+            point, logs, [m & (r == h) for m, r in zip(train, reg_train, strict=True)],
+            ho_logs, [m & (r == h) for m, r in zip(ho, reg_ho, strict=True)], facts,
+            settings, lth))
+    delta = max(int(round(DELTA_SECONDS / ts)), 0)
+    network = _assemble(fits, delta, lth)
+    evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm)
+    try:
+        baseline = fit_baseline(logs, train, warm=settings.warm,
+                                d_max=max(1, int(round(settings.d_max_seconds / ts))))
+        base_eval = baseline.evaluate(ho_logs, ho, reg_ho, warm=settings.warm)
+    except IdentificationError as exc:
+        warnings.warn(f"the naive baseline could not be fitted: {exc}", stacklevel=2)
+        baseline, base_eval = None, None
+    ceiling = noise_ceiling(evaluation, sigma_noise)
+    result = Identified(
+        network=network, regions=tuple(fits), grid=grid, grid_source=source,
+        logs=tuple(logs), holdout_logs=tuple(ho_logs), holdout_source=ho_source,
+        evaluation=evaluation, baseline=baseline, baseline_evaluation=base_eval,
+        ceiling=ceiling, facts=facts,
+    )
+    meta = summary_meta(result, settings)
+    network = Network(air=network.air, fuel=network.fuel, delta=network.delta, lth=network.lth,
+                      meta={**network.meta, "identify": meta})
+    return Identified(**{**vars(result), "network": network, "meta": meta})
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def summary_meta(result: Identified, settings: RegionSettings) -> dict[str, Any]:
+    """The figures of a run, JSON-ready (the network file's ``identify`` metadata)."""
+    ev, be = result.evaluation, result.baseline_evaluation
+    regions = []
+    for f in result.regions:
+        entry: dict[str, Any] = {"op": f.point.op, "grid_ne": f.point.ne, "grid_tr": f.point.tr,
+                                 "seconds": f.seconds, "seconds_holdout": f.seconds_holdout}
+        for path in ("air", "fuel"):
+            m = f.models.get(path)
+            if m is None:
+                entry[path] = {"model": False, "reason": f.reasons.get(path, "")}
+            else:
+                q = m.quality
+                entry[path] = {"model": True, "gain": q["gain"], "gain_std": q["gain_std"],
+                               "gain_95": [q["gain"] - Z95 * q["gain_std"],
+                                           q["gain"] + Z95 * q["gain_std"]],
+                               "fit_percent": _finite_or_none(q.get("fit_percent", math.nan))}
+        if "fit_holdout" in f.figures:
+            entry["fit_holdout"] = _finite_or_none(f.figures["fit_holdout"])
+        if ev is not None:
+            idx = result.grid.index(f.point)
+            entry["network_fit_holdout"] = _finite_or_none(ev.per_region.get(idx, math.nan))
+        regions.append(entry)
+    ceiling, sigma, estimated = result.ceiling
+    return {
+        "facts": result.facts.to_meta(), "settings": settings.to_meta(),
+        "grid_source": result.grid_source, "holdout": result.holdout_source,
+        "logs": [{"name": log.name, "removed": dict(log.selection.removed),
+                  "total_s": log.selection.total, "running_s": log.selection.running,
+                  "counted_s": log.selection.kept,
+                  "lambda_limits": list(log.selection.limits)} for log in result.logs],
+        "regions": regions,
+        "fit_percent": _finite_or_none(ev.fit_percent) if ev else None,
+        "holdout_seconds": ev.seconds if ev else 0.0,
+        "baseline": None if result.baseline is None else {
+            "inputs": list(result.baseline.inputs),
+            "structure": result.baseline.figures["structure"],
+            "fit_percent": _finite_or_none(be.fit_percent) if be else None},
+        "noise_ceiling": {"fit_percent": _finite_or_none(ceiling),
+                          "sigma_noise": _finite_or_none(sigma), "estimated": estimated},
+    }

@@ -1,0 +1,231 @@
+"""Operating regions of a drive log: the grid, its cells, and the stretches inside each.
+
+A region is a grid point ``(ne, tr)`` and its cell: half the distance to the neighbouring
+speeds, and at its speed half the distance to the neighbouring throttle levels (the outer
+side of an edge point as wide as its inner side). The grid is the user's (``--grid``) or
+chosen from where the log spends its time (:func:`occupancy_grid`). The network's validity
+functions follow the paper's Table IV (:func:`validity_widths`): Gaussian widths of
+:data:`WIDTH_RATIO` times the cell's half widths (Table IV: 260 1/min for speeds 500 1/min
+apart), infinite on the outer side of the lowest and highest throttle model at each speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DataError
+
+__all__ = ["WIDTH_RATIO", "GridPoint", "parse_grid", "grid_from_levels", "occupancy_grid",
+           "assign_regions", "validity_widths"]
+
+#: validity width / cell half width: Table IV's 260 1/min for speeds 500 1/min apart
+WIDTH_RATIO = 260.0 / 250.0
+#: half width of a cell along an axis with a single level: speed [1/min], throttle [relative]
+_SINGLE_NE = 250.0
+_SINGLE_TR = 0.15
+#: speed bins of the occupancy histogram [1/min] and the least distance between two speeds
+_NE_BIN = 25.0
+_NE_SEPARATION = 300.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class GridPoint:
+    """One grid point and its cell (half widths in 1/min and %)."""
+
+    op: str
+    ne: float
+    tr: float
+    hw_ne: float
+    hw_below: float
+    hw_above: float
+
+    def contains(self, ne: np.ndarray, tr: np.ndarray) -> np.ndarray:
+        return ((np.abs(ne - self.ne) <= self.hw_ne) & (tr >= self.tr - self.hw_below)
+                & (tr <= self.tr + self.hw_above))
+
+    def describe(self) -> str:
+        return f"{self.op} ({self.ne:.0f} 1/min, {self.tr:.3g} %)"
+
+
+def _half_widths(levels: Sequence[float], single: float) -> list[tuple[float, float]]:
+    lv = list(levels)
+    if len(lv) == 1:
+        return [(single, single)]
+    out = []
+    for i, x in enumerate(lv):
+        below = (x - lv[i - 1]) / 2 if i > 0 else None
+        above = (lv[i + 1] - x) / 2 if i + 1 < len(lv) else None
+        out.append((below if below is not None else above,
+                    above if above is not None else below))
+    return out
+
+
+def grid_from_levels(levels: Mapping[float, Sequence[float]]) -> tuple[GridPoint, ...]:
+    """Grid points from throttle levels per speed, ``{1000: [3.9, 4.6], 1500: [...]}``.
+
+    Points are named ``R1, R2, ...`` by speed, then throttle.
+    """
+    speeds = sorted(levels)
+    ne_hw = _half_widths(speeds, _SINGLE_NE)
+    out = []
+    for s, (lo, hi) in zip(speeds, ne_hw, strict=True):
+        trs = sorted(set(float(t) for t in levels[s]))
+        single = max(_SINGLE_TR * abs(trs[0]), 0.1) if len(trs) == 1 else 0.0
+        for t, (below, above) in zip(trs, _half_widths(trs, single), strict=True):
+            out.append(GridPoint(op=f"R{len(out) + 1}", ne=float(s), tr=t, hw_ne=min(lo, hi),
+                                 hw_below=below, hw_above=above))
+    return tuple(out)
+
+
+def _numbers(text: str, option: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise DataError(f"{option} must be comma-separated numbers, got {text!r}") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise DataError(f"{option} must be comma-separated finite numbers, got {text!r}")
+    return vals
+
+
+def parse_grid(items: Sequence[str]) -> tuple[GridPoint, ...]:
+    """The ``--grid`` options: ``ne=...`` and ``tr=...`` (every throttle at every speed), or
+    ``ne=SPEED:tr=...`` (throttle levels of one speed; repeatable).
+
+    Examples
+    --------
+    >>> [p.describe() for p in parse_grid(["ne=1000,2000", "tr=4,6"])][:2]
+    ['R1 (1000 1/min, 4 %)', 'R2 (1000 1/min, 6 %)']
+    >>> len(parse_grid(["ne=1000:tr=3.9,4.6,5.5", "ne=2000:tr=7.1,9"]))
+    5
+    """
+    speeds: list[float] = []
+    trs: list[float] = []
+    per: dict[float, list[float]] = {}
+    for item in items:
+        text = item.replace(" ", "")
+        if ":" in text:
+            head, _, tail = text.partition(":")
+            if not (head.startswith("ne=") and tail.startswith("tr=")):
+                raise DataError(f"--grid must be ne=...,  tr=... or ne=SPEED:tr=..., got {item!r}")
+            (speed,) = _numbers(head[3:], "--grid ne") or [None]
+            per.setdefault(speed, []).extend(_numbers(tail[3:], "--grid tr"))
+        elif text.startswith("ne="):
+            speeds += _numbers(text[3:], "--grid ne")
+        elif text.startswith("tr="):
+            trs += _numbers(text[3:], "--grid tr")
+        else:
+            raise DataError(f"--grid must be ne=...,  tr=... or ne=SPEED:tr=..., got {item!r}")
+    if per and (speeds or trs):
+        raise DataError("--grid: give either ne=... and tr=... or ne=SPEED:tr=... levels, "
+                        "not both")
+    if not per:
+        if not speeds or not trs:
+            raise DataError("--grid needs both ne=... and tr=... (e.g. --grid "
+                            "ne=1000,1500,2000 --grid tr=4,5.5,7)")
+        per = {s: list(trs) for s in speeds}
+    if len(set(per)) != len(per) or min(per) <= 0:
+        raise DataError(f"--grid speeds must be > 0 and distinct, got {sorted(per)}")
+    return grid_from_levels(per)
+
+
+def _peaks(x: np.ndarray, bin_width: float, smooth: float, separation: float,
+           sample_time: float, min_seconds: float) -> list[float]:
+    """Levels where ``x`` dwells: maxima of the smoothed histogram, greedy by dwell."""
+    from scipy.ndimage import gaussian_filter1d
+
+    lo, hi = float(x.min()), float(x.max())
+    n_bins = max(int(math.ceil((hi - lo) / bin_width)) + 1, 3)
+    edges = lo - bin_width / 2 + bin_width * np.arange(n_bins + 1)
+    hist, _ = np.histogram(x, bins=edges)
+    dens = gaussian_filter1d(hist.astype(float), smooth / bin_width, mode="constant")
+    centres = (edges[:-1] + edges[1:]) / 2
+    is_max = np.r_[dens[:-1] > 0, True] & (dens >= np.r_[0.0, dens[:-1]]) & (
+        dens >= np.r_[dens[1:], 0.0])
+    order = np.argsort(-dens[is_max])
+    accepted: list[float] = []
+    for c in centres[is_max][order]:
+        if all(abs(c - a) >= separation for a in accepted):
+            near = x[np.abs(x - c) <= separation / 2]
+            if near.size * sample_time >= min_seconds:
+                accepted.append(float(np.median(near)))
+    return sorted(accepted)
+
+
+def occupancy_grid(ne: np.ndarray, tr: np.ndarray, sample_time: float, *,
+                   min_seconds: float = 20.0) -> tuple[GridPoint, ...]:
+    """A grid chosen from the log's occupancy: the speeds it dwells at, and at each speed the
+    throttle levels it dwells at for ``min_seconds`` or more.
+
+    Speeds: maxima of the time-at-speed histogram (:data:`_NE_BIN` bins, 50 1/min
+    smoothing) at least :data:`_NE_SEPARATION` apart. Throttle at each speed (samples within
+    the speed's cell): the same on the throttle, bins of 1/400 of its 1-99 % range, smoothing
+    of 1/80, levels at least 6 % of their value (and 3 smoothing widths) apart.
+
+    Raises
+    ------
+    DataError
+        No speed or throttle level with ``min_seconds`` of data.
+    """
+    ne = np.asarray(ne, dtype=float)
+    tr = np.asarray(tr, dtype=float)
+    if ne.size * sample_time < min_seconds:
+        raise DataError(
+            f"the log has {ne.size * sample_time:.1f} s of counted data, less than the "
+            f"{min_seconds:g} s a region needs; log a longer drive"
+        )
+    speeds = _peaks(ne, _NE_BIN, 2 * _NE_BIN, _NE_SEPARATION, sample_time, min_seconds)
+    hw = _half_widths(speeds, _SINGLE_NE) if speeds else []
+    levels: dict[float, list[float]] = {}
+    for s, (lo, hi) in zip(speeds, hw, strict=True):
+        at = tr[np.abs(ne - s) <= min(lo, hi)]
+        if at.size * sample_time < min_seconds:
+            continue
+        span = max(float(np.percentile(at, 99) - np.percentile(at, 1)), 1e-3)
+        smooth = span / 80
+        sep = max(3 * smooth, 0.06 * float(np.median(np.abs(at))))
+        trs = _peaks(at, span / 400, smooth, sep, sample_time, min_seconds)
+        if trs:
+            levels[s] = trs
+    if not levels:
+        raise DataError(
+            f"no speed and throttle where the log dwells {min_seconds:g} s or more; give "
+            "--grid, or log steady cruising at a few speeds and loads"
+        )
+    return grid_from_levels(levels)
+
+
+def assign_regions(points: Sequence[GridPoint], ne: np.ndarray, tr: np.ndarray) -> np.ndarray:
+    """Index of the cell holding each sample (nearest centre where cells touch), -1 outside."""
+    ne = np.asarray(ne, dtype=float)
+    tr = np.asarray(tr, dtype=float)
+    out = np.full(ne.size, -1)
+    best = np.full(ne.size, np.inf)
+    for h, p in enumerate(points):
+        inside = p.contains(ne, tr)
+        dist = ((ne - p.ne) / p.hw_ne) ** 2 + ((tr - p.tr) / max(p.hw_below, p.hw_above)) ** 2
+        better = inside & (dist < best)
+        out[better] = h
+        best[better] = dist[better]
+    return out
+
+
+def validity_widths(points: Sequence[GridPoint], centres: Sequence[tuple[float, float]]
+                    ) -> list[dict[str, float]]:
+    """Validity widths of the models at ``points`` (Table IV rule on the models present).
+
+    ``centres`` are the models' own ``(ne_e, tr_e)``; the lowest and highest throttle model
+    at each grid speed get an infinite width on their outer side.
+    """
+    out = []
+    for p, (_, tr_c) in zip(points, centres, strict=True):
+        same = [c[1] for q, c in zip(points, centres, strict=True) if q.ne == p.ne]
+        out.append({
+            "sigma_ne": WIDTH_RATIO * p.hw_ne,
+            "sigma_tr_below": math.inf if tr_c == min(same) else WIDTH_RATIO * p.hw_below,
+            "sigma_tr_above": math.inf if tr_c == max(same) else WIDTH_RATIO * p.hw_above,
+        })
+    return out

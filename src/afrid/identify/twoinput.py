@@ -1,0 +1,410 @@
+"""The two-input local model of lambda: both paths identified together.
+
+In a drive log the ECU makes the fuel follow the air, so neither path can be identified
+alone as on the bench. Around a region's steady state (``tr_e``, ``fp_e``, ``lambda_e``),
+``d lambda / lambda_e = d m_a / m_a,e - d m_f / m_f,e``: the two paths add in the relative
+lambda deviation, each with its own dynamics,
+
+    y(k) = B_a(q) / A_a(q) u_a(k) + B_f(q) / A_f(q) u_f(k) + c_s + v(k),
+
+with ``y = lambda / lambda_e - 1``, ``u_a = tr - tr_e``, ``u_f = fp - fp_e`` and one offset
+``c_s`` per record (a record is one stretch of the drive inside the region: the VE-table
+error, which changes from stretch to stretch, moves its level, and must not be read as
+dynamics). Identification in two stages:
+
+1. **Structure by free-run SSR** (as ``afrid fit``, paper Eq. 21-22): every
+   ``(ny, nu_a, d_a, nu_f, d_f)`` of the search is estimated as a two-input ARX with a common
+   denominator (least squares from one QR of every lag, the same identity as
+   :func:`afrid.arx.search_structure`), simulated free-run on the selection records, and chosen
+   by :func:`afrid.arx.choose_structure`. Delays first (orders fixed), then orders around the
+   best delays: 2 x 49 + 108 candidates instead of 588.
+2. **Output error** refinement of the chosen structure with a denominator per path
+   (Gauss-Newton on the free-run residuals, started from the ARX estimate): least squares
+   on the equation error is biased by white sensor noise; the free-run residual is not.
+
+Standard deviations come from the Jacobian of the free-run residuals with a Newey-West
+(Bartlett, :data:`HAC_SECONDS`) estimate of the residuals' autocorrelation: the residuals of
+a local linear model of a drive are not white (the operating point wanders in the region),
+and the plain ``sigma^2 (J^T J)^-1`` would report intervals several times too narrow.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy.linalg import solve_triangular
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+from ..arx import COND_LIMIT, DEFAULT_REL_TOL, _r_factor, _scaled_cond, choose_structure
+from ..errors import IdentificationError
+
+__all__ = ["HAC_SECONDS", "Record", "Structure", "TwoInputModel", "search_two_input",
+           "fit_two_input", "simulate_record", "fit_percent"]
+
+#: Bartlett window of the residual autocorrelation in the covariance [s]
+HAC_SECONDS = 2.0
+INPUTS = ("air", "fuel")
+
+
+@dataclass(frozen=True, eq=False)
+class Record:
+    """One stretch in deviation variables: ``ua``, ``uf`` inputs, ``y`` output.
+
+    Samples before ``start`` are warm-up (the measured inputs just before the stretch, so the
+    simulation does not start cold); only samples from ``start`` on are fitted and scored.
+    """
+
+    ua: np.ndarray
+    uf: np.ndarray
+    y: np.ndarray
+    start: int = 0
+
+    @property
+    def n_scored(self) -> int:
+        return int(self.y.size - self.start)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Structure:
+    """Orders and delays: a common ``ny`` (one per path after refinement), per input ``nu, d``."""
+
+    ny: int
+    nu_air: int
+    d_air: int
+    nu_fuel: int
+    d_fuel: int
+
+    @property
+    def n_params(self) -> int:
+        return self.ny + self.nu_air + self.nu_fuel
+
+    @property
+    def lag(self) -> int:
+        return max(self.ny, self.d_air + self.nu_air, self.d_fuel + self.nu_fuel)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class TwoInputModel:
+    """An identified two-input model (deviation variables, relative lambda).
+
+    ``theta = [a_air, b_air (free), a_fuel, b_fuel (free)]`` and ``cov`` its covariance; with
+    ``method == "arx"`` both paths share ``a`` (the covariance then has ``ny`` a-rows once).
+    """
+
+    structure: Structure
+    a_air: np.ndarray
+    b_air: np.ndarray
+    a_fuel: np.ndarray
+    b_fuel: np.ndarray
+    cov: np.ndarray
+    method: str
+    sigma2: float
+    n_rows: int
+    cond: float
+
+    def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
+        return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
+
+    def _blocks(self) -> dict[str, tuple[slice, slice]]:
+        s = self.structure
+        if self.method == "arx":
+            a = slice(0, s.ny)
+            return {"air": (a, slice(s.ny, s.ny + s.nu_air)),
+                    "fuel": (a, slice(s.ny + s.nu_air, s.n_params))}
+        p_air = s.ny + s.nu_air
+        return {"air": (slice(0, s.ny), slice(s.ny, p_air)),
+                "fuel": (slice(p_air, p_air + s.ny), slice(p_air + s.ny, p_air + s.ny
+                                                           + s.nu_fuel))}
+
+    def gain(self, path: str) -> float:
+        """Static gain of the path: relative lambda per unit of its input."""
+        a, b = self.coefficients(path)
+        return float(b.sum() / (1.0 + a.sum()))
+
+    def gain_std(self, path: str) -> float:
+        """Standard deviation of :meth:`gain` (delta method on ``cov``)."""
+        a, b = self.coefficients(path)
+        den = 1.0 + a.sum()
+        grad = np.zeros(self.cov.shape[0])
+        sa, sb = self._blocks()[path]
+        grad[sa] = -b.sum() / den**2
+        grad[sb] = 1.0 / den
+        return float(math.sqrt(max(grad @ self.cov @ grad, 0.0)))
+
+    def std(self, path: str) -> tuple[np.ndarray, np.ndarray]:
+        """Standard deviations of the path's ``a`` and ``b`` (zero at the delay positions)."""
+        sa, sb = self._blocks()[path]
+        sd = np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
+        d = self.structure.d_air if path == "air" else self.structure.d_fuel
+        return sd[sa].copy(), np.concatenate((np.zeros(d), sd[sb]))
+
+    def max_pole(self, path: str) -> float:
+        a, _ = self.coefficients(path)
+        return float(np.max(np.abs(np.roots(np.r_[1.0, a]))))
+
+
+# --------------------------------------------------------------------------------------------
+# simulation
+# --------------------------------------------------------------------------------------------
+def _path_response(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Free run of ``B/A`` on ``u`` from the steady state at ``u[0]``."""
+    den = 1.0 + a.sum()
+    g = b.sum() / den if den != 0 else math.inf
+    return lfilter(np.r_[0.0, b], np.r_[1.0, a], u - u[0]) + g * u[0]
+
+
+def simulate_record(a_air: np.ndarray, b_air: np.ndarray, a_fuel: np.ndarray,
+                    b_fuel: np.ndarray, rec: Record) -> np.ndarray:
+    """The model's output on a record, from the steady state at its first sample."""
+    return _path_response(a_air, b_air, rec.ua) + _path_response(a_fuel, b_fuel, rec.uf)
+
+
+def _residuals(coef: tuple[np.ndarray, ...], records: Sequence[Record],
+               offsets: bool) -> np.ndarray:
+    out = []
+    with np.errstate(all="ignore"):
+        for rec in records:
+            e = rec.y[rec.start:] - simulate_record(*coef, rec)[rec.start:]
+            out.append(e - e.mean() if offsets else e)
+    return np.concatenate(out) if out else np.empty(0)
+
+
+def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
+    """``100 (1 - ||e|| / ||y - mean y||)``: the contract's fit."""
+    den = float(np.linalg.norm(y - y.mean()))
+    if not np.all(np.isfinite(residual)):
+        return -math.inf
+    return 100.0 * (1.0 - float(np.linalg.norm(residual)) / den) if den > 0 else math.nan
+
+
+def _scored_y(records: Sequence[Record], offsets: bool) -> np.ndarray:
+    parts = []
+    for rec in records:
+        y = rec.y[rec.start:]
+        parts.append(y - y.mean() if offsets else y)
+    return np.concatenate(parts) if parts else np.empty(0)
+
+
+# --------------------------------------------------------------------------------------------
+# ARX stage
+# --------------------------------------------------------------------------------------------
+def _lag_matrix(records: Sequence[Record], ny: int, nb: int, offsets: bool) -> np.ndarray:
+    """Rows ``[-y(k-1..k-ny), ua(k-1..k-nb), uf(k-1..k-nb), y(k)]`` of every scored sample.
+
+    With ``offsets`` every record's columns are centred on their own means (Frisch-Waugh:
+    the same estimate as a constant per record); else on the means of all rows.
+    """
+    lag = max(ny, nb)
+    blocks = []
+    for rec in records:
+        first = max(rec.start, lag)
+        n = rec.y.size
+        if n - first < 2:
+            continue
+        cols = [-rec.y[first - i: n - i] for i in range(1, ny + 1)]
+        cols += [rec.ua[first - j: n - j] for j in range(1, nb + 1)]
+        cols += [rec.uf[first - j: n - j] for j in range(1, nb + 1)]
+        cols.append(rec.y[first:])
+        m = np.stack(cols, axis=1)
+        blocks.append(m - m.mean(axis=0) if offsets else m)
+    if not blocks:
+        return np.empty((0, ny + 2 * nb + 1))
+    m = np.concatenate(blocks)
+    return m if offsets else m - m.mean(axis=0)
+
+
+def _columns(s: Structure, ny_max: int, nb_max: int) -> np.ndarray:
+    return np.r_[0:s.ny, ny_max + s.d_air: ny_max + s.d_air + s.nu_air,
+                 ny_max + nb_max + s.d_fuel: ny_max + nb_max + s.d_fuel + s.nu_fuel,
+                 ny_max + 2 * nb_max]
+
+
+def _arx_theta(r_full: np.ndarray, s: Structure, ny_max: int, nb_max: int
+               ) -> tuple[np.ndarray, float]:
+    r = np.linalg.qr(r_full[:, _columns(s, ny_max, nb_max)], mode="r")
+    p = s.n_params
+    cond = _scaled_cond(r[:p, :p])
+    if not cond <= COND_LIMIT:
+        return np.full(p, np.nan), cond
+    return solve_triangular(r[:p, :p], r[:p, p]), cond
+
+
+def _split(theta: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
+    a = theta[: s.ny]
+    b_air = np.r_[np.zeros(s.d_air), theta[s.ny: s.ny + s.nu_air]]
+    b_fuel = np.r_[np.zeros(s.d_fuel), theta[s.ny + s.nu_air:]]
+    return a, b_air, a, b_fuel
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Search:
+    r_full: np.ndarray
+    ny_max: int
+    nb_max: int
+    sel: Sequence[Record]
+    offsets: bool
+    sel_y_ss: float
+
+    def score(self, s: Structure) -> dict[str, Any]:
+        theta, cond = _arx_theta(self.r_full, s, self.ny_max, self.nb_max)
+        ident = bool(np.all(np.isfinite(theta)))
+        ssr, pole = math.inf, math.nan
+        if ident:
+            coef = _split(theta, s)
+            pole = float(np.max(np.abs(np.roots(np.r_[1.0, coef[0]]))))
+            if pole < 1.0:
+                e = _residuals(coef, self.sel, self.offsets)
+                ssr = float(e @ e) if np.all(np.isfinite(e)) else math.inf
+        return {"ny": s.ny, "nu_air": s.nu_air, "d_air": s.d_air, "nu_fuel": s.nu_fuel,
+                "d_fuel": s.d_fuel, "n_params": s.n_params, "ssr_sim": ssr, "cond": cond,
+                "max_pole": pole, "stable": ident and pole < 1.0, "identifiable": ident}
+
+
+def search_two_input(
+    est: Sequence[Record], sel: Sequence[Record], *, ny: tuple[int, int] = (1, 3),
+    nu: tuple[int, int] = (1, 2), d_max: int = 6, offsets: bool = True,
+    rel_tol: float = DEFAULT_REL_TOL,
+) -> tuple[Structure, pd.DataFrame]:
+    """The structure chosen by free-run SSR on ``sel`` (module docstring, stage 1).
+
+    Returns
+    -------
+    (Structure, DataFrame)
+        The chosen structure and every candidate with its ``ssr_sim`` and ``cond``.
+
+    Raises
+    ------
+    IdentificationError
+        Too few rows for the largest structure, or no stable and identifiable candidate.
+    """
+    nb_max = d_max + nu[1]
+    m = _lag_matrix(est, ny[1], nb_max, offsets)
+    p_max = ny[1] + 2 * nu[1]
+    if m.shape[0] <= 4 * p_max:
+        raise IdentificationError(
+            f"too few estimation samples: {m.shape[0]} regression rows for up to {p_max} "
+            "parameters; log longer stretches in this region"
+        )
+    y_sel = _scored_y(sel, offsets)
+    search = _Search(r_full=_r_factor(m), ny_max=ny[1], nb_max=nb_max, sel=sel,
+                     offsets=offsets, sel_y_ss=float(y_sel @ y_sel))
+    mid_ny, mid_nu = min(max(2, ny[0]), ny[1]), nu[1]
+    rows = [search.score(Structure(ny=mid_ny, nu_air=mid_nu, d_air=da, nu_fuel=mid_nu,
+                                   d_fuel=df))
+            for da in range(d_max + 1) for df in range(d_max + 1)]
+    stage1 = pd.DataFrame(rows)
+    best = stage1.loc[choose_structure(stage1, rel_tol=0.0)]
+    near = lambda d: range(max(0, d - 1), min(d_max, d + 1) + 1)  # noqa: E731
+    seen = {tuple(r[k] for k in ("ny", "nu_air", "d_air", "nu_fuel", "d_fuel")) for r in rows}
+    for n_y in range(ny[0], ny[1] + 1):
+        for nua in range(nu[0], nu[1] + 1):
+            for nuf in range(nu[0], nu[1] + 1):
+                for da in near(int(best["d_air"])):
+                    for df in near(int(best["d_fuel"])):
+                        if (n_y, nua, da, nuf, df) not in seen:
+                            rows.append(search.score(Structure(
+                                ny=n_y, nu_air=nua, d_air=da, nu_fuel=nuf, d_fuel=df)))
+    table = pd.DataFrame(rows)
+    pick = choose_structure(table, rel_tol=rel_tol)
+    row = table.loc[pick]
+    table["chosen"] = table.index == pick
+    table["fit_percent"] = 100.0 * (1.0 - np.sqrt(table["ssr_sim"] / search.sel_y_ss))
+    chosen = Structure(**{k: int(row[k]) for k in ("ny", "nu_air", "d_air", "nu_fuel",
+                                                   "d_fuel")})
+    return chosen, table.sort_values("ssr_sim").reset_index(drop=True)
+
+
+# --------------------------------------------------------------------------------------------
+# estimation of a fixed structure
+# --------------------------------------------------------------------------------------------
+def _hac(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int], window: int) -> np.ndarray:
+    """Newey-West ``sum_l w_l sum_k g_k g_{k-l}^T`` of ``g_k = J_k e_k`` within records."""
+    g = jac * e[:, None]
+    s = np.zeros((jac.shape[1], jac.shape[1]))
+    pos = 0
+    for n in lengths:
+        gr = g[pos: pos + n]
+        pos += n
+        s += gr.T @ gr
+        for lag in range(1, min(window, n - 1) + 1):
+            w = 1.0 - lag / (window + 1.0)
+            c = gr[lag:].T @ gr[:-lag]
+            s += w * (c + c.T)
+    return s
+
+
+def _unpack(x: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
+    p_air = s.ny + s.nu_air
+    return (x[: s.ny], np.r_[np.zeros(s.d_air), x[s.ny: p_air]],
+            x[p_air: p_air + s.ny], np.r_[np.zeros(s.d_fuel), x[p_air + s.ny:]])
+
+
+def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float,
+                  offsets: bool = True, refine: bool = True) -> TwoInputModel:
+    """Estimate structure ``s`` on ``records``: ARX, then (``refine``) output error.
+
+    Raises
+    ------
+    IdentificationError
+        Too few rows, or a regressor matrix that is not identifiable.
+    """
+    nb = s.lag
+    m = _lag_matrix(records, s.ny, nb, offsets)
+    if m.shape[0] <= 4 * s.n_params:
+        raise IdentificationError(
+            f"too few samples: {m.shape[0]} rows for {s.n_params} parameters"
+        )
+    theta, cond = _arx_theta(_r_factor(m), s, s.ny, nb)
+    if not np.all(np.isfinite(theta)):
+        raise IdentificationError(
+            f"the regression is not identifiable (scaled condition number {cond:.3g}): the "
+            "two inputs move together"
+        )
+    coef = _split(theta, s)
+    method = "arx"
+    x = np.r_[theta[: s.ny], theta[s.ny: s.ny + s.nu_air], theta[: s.ny],
+              theta[s.ny + s.nu_air:]]
+    if refine:
+        fun = lambda z: _residuals(_unpack(z, s), records, offsets)  # noqa: E731
+        res = least_squares(fun, x, method="lm", x_scale="jac", max_nfev=200 * (x.size + 1))
+        cand = _unpack(res.x, s)
+        stable = all(np.max(np.abs(np.roots(np.r_[1.0, a]))) < 1.0 for a in (cand[0],
+                                                                                cand[2]))
+        e_arx = fun(x)
+        if stable and np.all(np.isfinite(res.fun)) and res.fun @ res.fun <= e_arx @ e_arx:
+            coef, x, method = cand, res.x, "oe"
+    z = x if method == "oe" else theta
+    wrap = (lambda q: _unpack(q, s)) if method == "oe" else (lambda q: _split(q, s))
+    e = _residuals(wrap(z), records, offsets)
+    jac = _jacobian(lambda q: _residuals(wrap(q), records, offsets), z, e)
+    n_off = len(records) if offsets else 0
+    dof = max(e.size - z.size - n_off, 1)
+    sigma2 = float(e @ e) / dof
+    lengths = [r.n_scored for r in records]
+    window = max(1, int(round(HAC_SECONDS / sample_time)))
+    try:
+        bread = np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        raise IdentificationError("the two inputs move together: the information matrix is "
+                                  "singular") from None
+    cov = bread @ _hac(jac, e, lengths, window) @ bread * (e.size / dof)
+    return TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
+                         b_fuel=coef[3], cov=cov, method=method, sigma2=sigma2,
+                         n_rows=int(e.size), cond=float(cond))
+
+
+def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian of the residuals (steps relative to each parameter)."""
+    jac = np.empty((f0.size, x.size))
+    for i in range(x.size):
+        h = 1e-6 * max(abs(x[i]), 1e-3)
+        z = x.copy()
+        z[i] += h
+        jac[:, i] = (fun(z) - f0) / h
+    return jac
