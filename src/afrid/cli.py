@@ -32,6 +32,7 @@ COMMANDS = {
     "import": "afrid.commands.import_log:command",
     "report": "afrid.commands.report:command",
     "resid": "afrid.commands.resid:command",
+    "identify": "afrid.commands.identify:command",
 }
 
 
@@ -73,6 +74,7 @@ SUMMARIES = {
     "import": "Import MegaLogViewer / TunerStudio ECU logs as a signal table.",
     "report": "Write the campaign report (Markdown) from its results.",
     "resid": "Residual tests of a local model: whiteness and input cross-correlation.",
+    "identify": "Identify the AFR network from imported ECU drive logs.",
 }
 
 

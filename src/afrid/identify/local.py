@@ -29,8 +29,16 @@ from ..paths import LTH
 from .data import DriveLog, stretches, warm_start
 from .facts import EngineFacts
 from .regions import GridPoint
-from .twoinput import Record, TwoInputModel, fit_two_input, fit_percent, search_two_input
-from .twoinput import _residuals, _scored_y
+from .twoinput import (
+    Record,
+    TwoInputModel,
+    _residuals,
+    _scored_y,
+    fit_percent,
+    fit_two_input,
+    search_two_input,
+    with_jackknife,
+)
 
 __all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
            "fit_region", "region_records"]
@@ -208,6 +216,7 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
             est, sel, ny=settings.ny, nu=settings.nu,
             d_max=max(1, int(round(settings.d_max_seconds / ts))))
         joint = fit_two_input(records, structure, sample_time=ts)
+        joint = with_jackknife(joint, records, sample_time=ts)
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     figures: dict[str, Any] = {

@@ -25,7 +25,7 @@ from .data import DriveLog, holdout_mask
 from .evaluate import Baseline, Evaluation, evaluate_network, fit_baseline, noise_ceiling
 from .facts import EngineFacts
 from .local import Z95, RegionFit, RegionSettings, fit_region
-from .regions import GridPoint, assign_regions, occupancy_grid, validity_widths
+from .regions import GridPoint, assign_regions, occupancy_grid, steady_speed, validity_widths
 
 __all__ = ["DELTA_SECONDS", "Identified", "identify_network"]
 
@@ -66,11 +66,25 @@ def _masks(logs, validate, fraction):
     return train, list(logs), ho, f"last {100 * fraction:g} % of each log"
 
 
+def _in_network(fit: RegionFit, path: str) -> LocalARX | None:
+    """The region's model of ``path`` if the network takes it.
+
+    A fuel model enters only with the air model of its region: the fuel path's steady map
+    is the injector law at every region, so leaving a fuel model out costs little (the
+    paper keeps three of nine), but the air path's steady map differs from region to region,
+    and a fuel model whose region has no air model would set the network's steady lambda
+    there against an air mass extrapolated from other regions.
+    """
+    if path == "fuel" and fit.models.get("air") is None:
+        return None
+    return fit.models.get(path)
+
+
 def _assemble(fits: Sequence[RegionFit], delta: int, lth: float) -> Network:
     models: list[LocalARX] = []
     overrides: dict[tuple[str, str], dict[str, float]] = {}
     for path in ("air", "fuel"):
-        present = [(f.point, f.models[path]) for f in fits if f.models.get(path) is not None]
+        present = [(f.point, m) for f in fits if (m := _in_network(f, path)) is not None]
         if not present:
             reasons = "; ".join(f"{f.point.op}: {f.reasons.get(path, '')}" for f in fits)
             raise IdentificationError(
@@ -92,7 +106,13 @@ def _assemble(fits: Sequence[RegionFit], delta: int, lth: float) -> Network:
 
 
 def _region_of(logs: Sequence[DriveLog], grid: Sequence[GridPoint]) -> list[np.ndarray]:
-    return [assign_regions(grid, log.column("ne"), log.column("tr")) for log in logs]
+    """Region of every sample; -1 outside every cell or while the speed ramps."""
+    out = []
+    for log in logs:
+        reg = assign_regions(grid, log.column("ne"), log.column("tr"))
+        reg[~steady_speed(log.column("ne"), log.sample_time)] = -1
+        out.append(reg)
+    return out
 
 
 def identify_network(

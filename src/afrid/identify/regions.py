@@ -19,17 +19,22 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["WIDTH_RATIO", "GridPoint", "parse_grid", "grid_from_levels", "occupancy_grid",
-           "assign_regions", "validity_widths"]
+__all__ = ["WIDTH_RATIO", "MAX_SPEED_RATE", "GridPoint", "parse_grid", "grid_from_levels",
+           "occupancy_grid", "assign_regions", "steady_speed", "validity_widths"]
 
 #: validity width / cell half width: Table IV's 260 1/min for speeds 500 1/min apart
 WIDTH_RATIO = 260.0 / 250.0
 #: half width of a cell along an axis with a single level: speed [1/min], throttle [relative]
 _SINGLE_NE = 250.0
 _SINGLE_TR = 0.15
+#: fastest speed change [1/min per s] of a sample that counts for a region: the local model
+#: has no speed input, and while the speed ramps the air changes at constant throttle, the
+#: ECU's fuel follows it and lambda does not move, which reads as a fuel path of no effect
+#: (measured on the virtual car: fuel gains 30-50 % low at the points its ramps end in)
+MAX_SPEED_RATE = 10.0
 #: speed bins of the occupancy histogram [1/min] and the least distance between two speeds
 _NE_BIN = 25.0
-_NE_SEPARATION = 300.0
+_NE_SEPARATION = 120.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,7 +182,7 @@ def occupancy_grid(ne: np.ndarray, tr: np.ndarray, sample_time: float, *,
             f"the log has {ne.size * sample_time:.1f} s of counted data, less than the "
             f"{min_seconds:g} s a region needs; log a longer drive"
         )
-    speeds = _peaks(ne, _NE_BIN, 2 * _NE_BIN, _NE_SEPARATION, sample_time, min_seconds)
+    speeds = _peaks(ne, _NE_BIN, _NE_BIN, _NE_SEPARATION, sample_time, min_seconds)
     hw = _half_widths(speeds, _SINGLE_NE) if speeds else []
     levels: dict[float, list[float]] = {}
     for s, (lo, hi) in zip(speeds, hw, strict=True):
@@ -196,6 +201,18 @@ def occupancy_grid(ne: np.ndarray, tr: np.ndarray, sample_time: float, *,
             "--grid, or log steady cruising at a few speeds and loads"
         )
     return grid_from_levels(levels)
+
+
+def steady_speed(ne: np.ndarray, sample_time: float, *, rate: float = MAX_SPEED_RATE,
+                 window: float = 2.0) -> np.ndarray:
+    """Samples where the speed changes by at most ``rate`` [1/min/s] over ``window`` s."""
+    ne = np.asarray(ne, dtype=float)
+    n = max(int(round(window / (2 * sample_time))), 1)
+    ahead = np.r_[ne[n:], np.full(n, np.nan)]
+    behind = np.r_[np.full(n, np.nan), ne[:-n]]
+    with np.errstate(invalid="ignore"):
+        change = np.abs(ahead - behind) / (2 * n * sample_time)
+        return change <= rate
 
 
 def assign_regions(points: Sequence[GridPoint], ne: np.ndarray, tr: np.ndarray) -> np.ndarray:
@@ -217,15 +234,21 @@ def validity_widths(points: Sequence[GridPoint], centres: Sequence[tuple[float, 
                     ) -> list[dict[str, float]]:
     """Validity widths of the models at ``points`` (Table IV rule on the models present).
 
-    ``centres`` are the models' own ``(ne_e, tr_e)``; the lowest and highest throttle model
-    at each grid speed get an infinite width on their outer side.
+    ``centres`` are the models' own ``(ne_e, tr_e)``. The widths are :data:`WIDTH_RATIO`
+    times the half distances between the models present (not the grid's: a region without a
+    model must not leave a gap that neither neighbour covers), and the lowest and highest
+    throttle model at each grid speed get an infinite width on their outer side.
     """
+    speeds = sorted({p.ne for p in points})
+    ne_hw = dict(zip(speeds, _half_widths(speeds, _SINGLE_NE), strict=True))
     out = []
     for p, (_, tr_c) in zip(points, centres, strict=True):
-        same = [c[1] for q, c in zip(points, centres, strict=True) if q.ne == p.ne]
+        same = sorted(c[1] for q, c in zip(points, centres, strict=True) if q.ne == p.ne)
+        single = max(_SINGLE_TR * abs(tr_c), 0.1)
+        below, above = _half_widths(same, single)[same.index(tr_c)]
         out.append({
-            "sigma_ne": WIDTH_RATIO * p.hw_ne,
-            "sigma_tr_below": math.inf if tr_c == min(same) else WIDTH_RATIO * p.hw_below,
-            "sigma_tr_above": math.inf if tr_c == max(same) else WIDTH_RATIO * p.hw_above,
+            "sigma_ne": WIDTH_RATIO * max(ne_hw[p.ne]),
+            "sigma_tr_below": math.inf if tr_c == same[0] else WIDTH_RATIO * below,
+            "sigma_tr_above": math.inf if tr_c == same[-1] else WIDTH_RATIO * above,
         })
     return out

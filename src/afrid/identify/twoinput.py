@@ -31,8 +31,8 @@ and the plain ``sigma^2 (J^T J)^-1`` would report intervals several times too na
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -44,12 +44,15 @@ from scipy.signal import lfilter
 from ..arx import COND_LIMIT, DEFAULT_REL_TOL, _r_factor, _scaled_cond, choose_structure
 from ..errors import IdentificationError
 
-__all__ = ["HAC_SECONDS", "Record", "Structure", "TwoInputModel", "search_two_input",
-           "fit_two_input", "simulate_record", "fit_percent"]
+__all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "Record", "Structure", "TwoInputModel",
+           "search_two_input", "fit_two_input", "with_jackknife", "simulate_record",
+           "fit_percent"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
 HAC_SECONDS = 2.0
 INPUTS = ("air", "fuel")
+#: groups of records left out in turn by :func:`with_jackknife`
+JACKKNIFE_GROUPS = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +110,7 @@ class TwoInputModel:
     sigma2: float
     n_rows: int
     cond: float
+    jackknife: Mapping[str, float] = field(default_factory=dict)
 
     def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
@@ -128,7 +132,12 @@ class TwoInputModel:
         return float(b.sum() / (1.0 + a.sum()))
 
     def gain_std(self, path: str) -> float:
-        """Standard deviation of :meth:`gain` (delta method on ``cov``)."""
+        """Standard deviation of :meth:`gain`: the delta method on ``cov``, or the jackknife
+        over groups of records where that is larger (:func:`with_jackknife`)."""
+        return max(self.gain_std_sandwich(path), self.jackknife.get(path, 0.0))
+
+    def gain_std_sandwich(self, path: str) -> float:
+        """Standard deviation of :meth:`gain` by the delta method on ``cov``."""
         a, b = self.coefficients(path)
         den = 1.0 + a.sum()
         grad = np.zeros(self.cov.shape[0])
@@ -346,7 +355,9 @@ def _unpack(x: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
 
 
 def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float,
-                  offsets: bool = True, refine: bool = True) -> TwoInputModel:
+                  offsets: bool = True, refine: bool = True,
+                  start: TwoInputModel | None = None, covariance: bool = True
+                  ) -> TwoInputModel:
     """Estimate structure ``s`` on ``records``: ARX, then (``refine``) output error.
 
     Raises
@@ -370,6 +381,8 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
     method = "arx"
     x = np.r_[theta[: s.ny], theta[s.ny: s.ny + s.nu_air], theta[: s.ny],
               theta[s.ny + s.nu_air:]]
+    if start is not None and start.method == "oe":
+        x = np.r_[start.a_air, start.b_air[s.d_air:], start.a_fuel, start.b_fuel[s.d_fuel:]]
     if refine:
         fun = lambda z: _residuals(_unpack(z, s), records, offsets)  # noqa: E731
         res = least_squares(fun, x, method="lm", x_scale="jac", max_nfev=200 * (x.size + 1))
@@ -379,6 +392,10 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
         e_arx = fun(x)
         if stable and np.all(np.isfinite(res.fun)) and res.fun @ res.fun <= e_arx @ e_arx:
             coef, x, method = cand, res.x, "oe"
+    if not covariance:
+        return TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
+                             b_fuel=coef[3], cov=np.zeros((0, 0)), method=method,
+                             sigma2=math.nan, n_rows=0, cond=float(cond))
     z = x if method == "oe" else theta
     wrap = (lambda q: _unpack(q, s)) if method == "oe" else (lambda q: _split(q, s))
     e = _residuals(wrap(z), records, offsets)
@@ -408,3 +425,34 @@ def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
         z[i] += h
         jac[:, i] = (fun(z) - f0) / h
     return jac
+
+
+def with_jackknife(model: TwoInputModel, records: Sequence[Record], *, sample_time: float,
+                   groups: int = JACKKNIFE_GROUPS) -> TwoInputModel:
+    """``model`` with delete-a-group jackknife standard deviations of its static gains.
+
+    The records (in time order) are dealt into ``groups`` groups; the model is refitted
+    without each group in turn, started from ``model``. The jackknife sees what changes from
+    one visit of the region to the next (a VE error, a slightly other operating point, the
+    curvature of the static map), which the sandwich covariance of one fit does not.
+    """
+    g = min(groups, len(records))
+    if g < 3:
+        return model
+    label = np.arange(len(records)) % g
+    gains = {p: [] for p in INPUTS}
+    for i in range(g):
+        part = [r for r, lab in zip(records, label, strict=True) if lab != i]
+        try:
+            m = fit_two_input(part, model.structure, sample_time=sample_time, start=model,
+                              covariance=False)
+        except IdentificationError:
+            continue
+        for p in INPUTS:
+            gains[p].append(m.gain(p))
+    jk = {}
+    for p, vals in gains.items():
+        v = np.asarray(vals)
+        if v.size >= 3:
+            jk[p] = float(math.sqrt((v.size - 1) / v.size * np.sum((v - v.mean()) ** 2)))
+    return replace(model, jackknife=jk)

@@ -1,0 +1,141 @@
+"""``afrid identify``: the AFR network from imported ECU drive logs (docs/drive-logs.md)."""
+
+from __future__ import annotations
+
+import click
+
+from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+
+_EXAMPLES = """\b
+Examples:
+  afrid synth --drive --fuel-trim-prbs 3 --seed 1 -o drive1.csv
+  afrid synth --drive --fuel-trim-prbs 3 --seed 2 -o drive2.csv
+  afrid import drive1.csv --keep MAP,Gego,DFCO,CLT -o drive1.parquet
+  afrid import drive2.csv --keep MAP,Gego,DFCO,CLT -o drive2.parquet
+  afrid identify drive1.parquet --validate drive2.parquet --cylinders 6 \\
+      --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\
+      --report report/ -o net.parquet
+  afrid identify drive1.parquet --grid ne=1000,1500,2000 --grid tr=4,6,8 --cylinders 6 \\
+      --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet
+  afrid inspect net.parquet
+"""
+
+
+def _region_line(r) -> str:
+    parts = []
+    for path in ("air", "fuel"):
+        m = r.models.get(path)
+        if m is None:
+            parts.append(f"{path}: no model")
+        else:
+            q = m.quality
+            parts.append(f"{path} gain {q['gain']:.4g} +- {1.96 * q['gain_std']:.2g}")
+    fit = r.figures.get("fit_holdout")
+    tail = f", held-out local fit {fit:.1f} %" if fit is not None else ""
+    return f"{r.point.describe()}: {r.seconds:.1f} s, {'; '.join(parts)}{tail}"
+
+
+def _write_report(result, directory: str) -> None:
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..identify.report import markdown_report
+    from ..plots_identify import plot_holdout, plot_occupancy
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    names = []
+    ev, be = result.evaluation, result.baseline_evaluation
+    if ev is not None and ev.series:
+        plot_holdout(ev.series, be.series if be is not None else None, out / "holdout.png",
+                     fit=ev.fit_percent, baseline_fit=be.fit_percent if be else None)
+        names.append("holdout.png")
+    ne = np.concatenate([log.column("ne")[log.keep] for log in result.logs])
+    tr = np.concatenate([log.column("tr")[log.keep] for log in result.logs])
+    modelled = [r.point.op for r in result.regions if any(r.models.values())]
+    plot_occupancy(ne, tr, result.grid, modelled, out / "occupancy.png")
+    names.append("occupancy.png")
+    (out / "report.md").write_text(markdown_report(result, names))
+    info(f"report -> {out / 'report.md'}")
+
+
+@click.command("identify", epilog=_EXAMPLES)
+@click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
+@output_option()
+@click.option("--grid", "grids", multiple=True, metavar="SPEC",
+              help="Regions: ne=N1,N2,... and tr=T1,T2,... (every throttle at every speed), or "
+                   "ne=SPEED:tr=T1,T2 per speed (repeatable). Default: from the log's "
+                   "occupancy.")
+@click.option("--cylinders", type=int, default=None, help="Cylinder count (required).")
+@click.option("--displacement", type=float, default=None, metavar="CC",
+              help="Swept volume [cm^3] (required).")
+@click.option("--injector-flow", type=float, default=None, metavar="CC_MIN",
+              help="Injector flow [cm^3/min] (required).")
+@click.option("--dead-time", type=float, default=None, metavar="MS",
+              help="Injector dead time [ms] (required).")
+@click.option("--fuel-density", type=float, default=0.745, show_default=True,
+              metavar="G_CC", help="Fuel density [g/cm^3].")
+@click.option("--holdout", type=float, default=0.3, show_default=True, metavar="FRACTION",
+              help="Held-out share at the end of each log (ignored with --validate).")
+@click.option("--validate", "validate_paths", multiple=True, metavar="LOG",
+              help="Held-out log(s) instead of the end of each LOG (repeatable).")
+@click.option("--min-seconds", type=float, default=20.0, show_default=True,
+              help="Least data in a region for a model [s].")
+@click.option("--max-uncertainty", type=float, default=25.0, show_default=True, metavar="PCT",
+              help="Largest half width of a static gain's 95 %% interval, %% of the gain.")
+@click.option("--report", "report_dir", default=None, metavar="DIR",
+              help="Write report.md and its figures to DIR.")
+@click.option("--force", is_flag=True,
+              help="Write the network even when its held-out fit is below 0 %%.")
+@handle_errors
+def command(log_paths, output, grids, cylinders, displacement, injector_flow, dead_time,
+            fuel_density, holdout, validate_paths, min_seconds, max_uncertainty, report_dir,
+            force) -> None:
+    """Identify the AFR network from imported drive logs (afrid import).
+
+    Counts running, fuelled, warm data with the lambda sensor in range; finds the regions
+    where the log dwells (or takes --grid); identifies both paths of every region together
+    from lambda and scales them with the engine facts; validates the network and a naive
+    global ARX on held-out data. A path without enough information in a region gets no
+    model, and the reason. Writes a network file for simulate, inspect, validate, scenario.
+    """
+    refuse_terminal_stdout(output)
+    from ..errors import IdentificationError
+    from ..files import read_table
+    from ..identify import RegionSettings, drive_logs, identify_network, parse_grid, require_facts
+    from ..modelfiles import write_network
+
+    facts = require_facts(cylinders=cylinders, displacement=displacement,
+                          injector_flow=injector_flow, dead_time=dead_time,
+                          fuel_density=fuel_density)
+    grid = parse_grid(grids) if grids else None
+    settings = RegionSettings(min_seconds=min_seconds, max_uncertainty=max_uncertainty / 100)
+    logs = [lg for p in log_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
+    val = ([lg for p in validate_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
+           if validate_paths else None)
+    for lg in logs + (val or []):
+        for line in lg.selection.summary(lg.name):
+            info(line)
+    result = identify_network(logs, facts=facts, grid=grid, validate=val, holdout=holdout,
+                              settings=settings)
+    info(f"grid ({result.grid_source}): {len(result.grid)} regions")
+    for r in result.regions:
+        info("  " + _region_line(r))
+        for path, why in r.reasons.items():
+            info(f"    {path}: {why}")
+    ev, be = result.evaluation, result.baseline_evaluation
+    ceiling = result.ceiling[0]
+    base = f", naive global ARX {be.fit_percent:.1f} %" if be is not None else ""
+    info(f"held-out free-run fit of lambda ({result.holdout_source}, {ev.seconds:.1f} s): "
+         f"network {ev.fit_percent:.1f} %{base}, noise ceiling {ceiling:.1f} % (estimated)")
+    if report_dir is not None:
+        _write_report(result, report_dir)
+    if not ev.fit_percent >= 0.0 and not force:
+        raise IdentificationError(
+            f"the network's held-out fit is {ev.fit_percent:.1f} %, below 0 %: it predicts "
+            "lambda worse than its mean; not written (see the regions above; --force writes it)"
+        )
+    write_network(result.network, output, sources=list(log_paths), offsets="global",
+                  extrapolate="edges")
+    info(f"network -> {output}")
