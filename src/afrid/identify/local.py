@@ -60,7 +60,7 @@ class RegionSettings:
     max_uncertainty: float = MAX_UNCERTAINTY
     ny: tuple[int, int] = (1, 3)
     nu: tuple[int, int] = (1, 2)
-    d_max_seconds: float = 0.45
+    d_max_seconds: float = 0.7
 
     def to_meta(self) -> dict[str, Any]:
         return {"min_seconds": self.min_seconds, "min_stretch_s": self.min_stretch,

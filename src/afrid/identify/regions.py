@@ -208,8 +208,8 @@ def steady_speed(ne: np.ndarray, sample_time: float, *, rate: float = MAX_SPEED_
     """Samples where the speed changes by at most ``rate`` [1/min/s] over ``window`` s."""
     ne = np.asarray(ne, dtype=float)
     n = max(int(round(window / (2 * sample_time))), 1)
-    ahead = np.r_[ne[n:], np.full(n, np.nan)]
-    behind = np.r_[np.full(n, np.nan), ne[:-n]]
+    padded = np.pad(ne, n, mode="edge")  # at the ends: the rate over the half window there
+    ahead, behind = padded[2 * n:], padded[: ne.size]
     with np.errstate(invalid="ignore"):
         change = np.abs(ahead - behind) / (2 * n * sample_time)
         return change <= rate

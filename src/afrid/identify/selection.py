@@ -109,7 +109,10 @@ def _pinned(lam: np.ndarray, running: np.ndarray) -> tuple[np.ndarray, list[floa
     vals = lam[running & np.isfinite(lam)]
     if vals.size == 0:
         return out, limits
+    middle = float(np.median(vals))
     for i, extreme in enumerate((vals.min(), vals.max())):
+        if abs(extreme - middle) <= _PINNED_TOL:
+            continue  # the log's usual reading, not a limit
         at = running & (np.abs(lam - extreme) <= _PINNED_TOL)
         # a limit holds the reading: several samples in a row at exactly the extreme
         runs = at[1:] & at[:-1]

@@ -1,0 +1,248 @@
+"""Identification from drive logs: facts, data rules, regions, the two-input model, the
+whole stage on a synthetic drive with known gains, and the command."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from scipy.signal import lfilter
+
+from afrid.cli import main
+from afrid.errors import DataError, IdentificationError
+from afrid.files import write_table
+from afrid.identify import (
+    DataRules,
+    EngineFacts,
+    drive_logs,
+    identify_network,
+    parse_grid,
+    require_facts,
+)
+from afrid.identify.regions import occupancy_grid, steady_speed
+from afrid.identify.selection import select_samples
+from afrid.identify.twoinput import Record, Structure, fit_two_input, search_two_input
+from afrid.modelfiles import read_network
+from identify_drive import NOISE, POINTS, synthetic_drive, true_relative_gains
+
+#: injector facts whose law k (fp - t_dead) passes near the published points (fp_e, mf_e)
+FACTS = dict(cylinders=6, displacement=2771.0, injector_flow=258.64, dead_time=0.4033)
+
+
+# --- facts --------------------------------------------------------------------------------
+@pytest.mark.parametrize("missing", ["cylinders", "displacement", "injector_flow",
+                                     "dead_time"])
+def test_a_missing_engine_fact_is_refused_by_its_option(missing):
+    given = {**FACTS, missing: None}
+    option = "--" + missing.replace("_", "-")
+    with pytest.raises(DataError, match=f"give {option}"):
+        require_facts(**given)
+
+
+def test_injector_law_scale():
+    f = EngineFacts(**FACTS)
+    # 258.64 cc/min x 0.745 g/cc / 60000 ms/min
+    assert f.k_inj == pytest.approx(258.64 * 0.745 / 60000, rel=1e-12)
+    assert f.fuel_mass(3.759) == pytest.approx(f.k_inj * (3.759 - 0.4033), rel=1e-12)
+    with pytest.raises(DataError, match="--dead-time must be >= 0"):
+        EngineFacts(**{**FACTS, "dead_time": -1})
+
+
+# --- grid -----------------------------------------------------------------------------------
+def test_grid_options():
+    pts = parse_grid(["ne=1000,1500", "tr=4,6"])
+    assert [(p.ne, p.tr) for p in pts] == [(1000, 4), (1000, 6), (1500, 4), (1500, 6)]
+    assert pts[0].hw_ne == 250 and pts[0].hw_above == 1.0 and pts[0].hw_below == 1.0
+    per = parse_grid(["ne=1000:tr=3.9,4.6", "ne=2000:tr=7.1"])
+    assert [p.op for p in per] == ["R1", "R2", "R3"]
+
+
+@pytest.mark.parametrize("items, match", [
+    (["ne=1000"], "needs both"), (["rpm=1000"], "must be ne="), (["ne=a", "tr=1"], "numbers"),
+    (["ne=1000:tr=4", "tr=5"], "not both"),
+])
+def test_bad_grid_is_refused(items, match):
+    with pytest.raises(DataError, match=match):
+        parse_grid(items)
+
+
+def test_occupancy_grid_finds_the_dwell_points():
+    rng = np.random.default_rng(1)
+    ne = np.concatenate([np.full(900, 1000.0), np.full(900, 1500.0), np.full(300, 1250.0)])
+    tr = np.concatenate([np.r_[np.full(450, 4.0), np.full(450, 4.6)], np.full(900, 6.0),
+                         np.linspace(4, 6, 300)]) + 0.02 * rng.standard_normal(2100)
+    pts = occupancy_grid(ne + 5 * rng.standard_normal(ne.size), tr, 0.1, min_seconds=20)
+    # 1250 1/min is passed through, 30 s spread over 2 % of throttle: not a dwell point
+    assert [(round(p.ne, -1), round(p.tr, 1)) for p in pts] == [(1000, 4.0), (1000, 4.6),
+                                                                 (1500, 6.0)]
+
+
+def test_steady_speed_rejects_ramps():
+    ne = np.r_[np.full(50, 1000.0), np.linspace(1000, 1500, 100), np.full(50, 1500.0)]
+    ok = steady_speed(ne, 0.1)  # a 50 1/min/s ramp, limit 10
+    assert ok[:35].all() and not ok[60:140].any() and ok[-35:-12].all()
+
+
+# --- data rules -----------------------------------------------------------------------------
+def test_each_rule_removes_what_it_says():
+    ts = 0.1
+    n = 1000
+    lam = np.full(n, 1.0)
+    lam[300:340] = 1.52  # pinned lean (40 samples) at the log's maximum
+    fp = np.full(n, 3.0)
+    fp[500:520] = 0.0  # 2 s of fuel cut
+    clt = np.full(n, 85.0)
+    clt[:100] = 40.0  # cold start
+    ne = np.full(n, 1500.0)
+    ne[:5] = 200.0  # cranking, engine off before the segment
+    seg = np.r_[np.full(5, -1), np.zeros(n - 5, dtype=int)]
+    frame = pd.DataFrame({"time": np.arange(n) * ts, "ne": ne, "tr": 5.0, "fp": fp,
+                          "lambda": lam, "segment": seg, "CLT": clt})
+    s = select_samples(frame, ts, DataRules(after_cut=1.0, after_start=5.0, limit_margin=0.2))
+    assert s.removed["not running"] == pytest.approx(0.5)
+    assert s.removed["fuel cut"] == pytest.approx(3.0)  # 2 s cut + 1 s after it
+    assert s.removed["after start"] == pytest.approx(5.0)
+    assert s.removed["lambda at sensor limit"] == pytest.approx(4.4)  # 4 s + 2 x 0.2 s
+    assert s.removed["warm-up"] == pytest.approx(9.5)
+    assert s.limits[1] == pytest.approx(1.52)
+    assert s.kept == pytest.approx(100.0 - 0.5 - 3.0 - 4.4 - 9.5, abs=1e-9)
+    assert "counted" in "\n".join(s.summary("x"))
+
+
+def test_without_coolant_channel_warm_up_is_not_checked_and_said_so():
+    frame = pd.DataFrame({"time": np.arange(10) * 0.1, "ne": 1000.0, "tr": 4.0, "fp": 3.0,
+                          "lambda": 1.0, "segment": 0})
+    s = select_samples(frame, 0.1)
+    assert any("coolant" in note for note in s.notes)
+
+
+# --- the two-input model ------------------------------------------------------------------
+def _two_input_records(seed, n_records=12, n=300, collinear=False):
+    """Records of y = 0.02 q^-3 / (1 - 0.7 q^-1) ua - 0.06 q^-2 / (1 - 0.5 q^-1) uf + e."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_records):
+        ua = np.repeat(rng.choice([-0.3, 0.3], n // 10), 10)
+        uf = (0.5 * ua if collinear else
+              np.repeat(rng.choice([-0.1, 0.1], n // 3), 3)[:n])
+        y = lfilter([0, 0, 0, 0.02], [1, -0.7], ua) + lfilter([0, 0, -0.06], [1, -0.5], uf)
+        out.append(Record(ua=ua, uf=uf, y=y + 0.004 * rng.standard_normal(n) + rng.normal(),
+                          start=20))
+    return out
+
+
+def test_two_input_model_recovers_both_gains_within_its_intervals():
+    # true gains: air 0.02 / 0.3 = 0.0667, fuel -0.06 / 0.5 = -0.12
+    inside = 0
+    for seed in range(5):
+        recs = _two_input_records(seed)
+        s, table = search_two_input(recs[:8], recs[8:], d_max=4)
+        assert table["chosen"].sum() == 1
+        m = fit_two_input(recs, s, sample_time=0.1)
+        assert m.method == "oe"
+        for path, true in (("air", 0.02 / 0.3), ("fuel", -0.06 / 0.5)):
+            # noise 0.004 on 3,600 samples: the gains are known to ~1 %
+            assert m.gain(path) == pytest.approx(true, rel=0.05)
+            inside += abs(m.gain(path) - true) <= 1.96 * m.gain_std(path)
+    assert inside >= 9  # of 10 intervals (95 % each)
+
+
+def test_inputs_that_move_together_are_not_identifiable():
+    recs = _two_input_records(0, collinear=True)  # uf = 0.5 ua exactly
+    s = Structure(ny=1, nu_air=1, d_air=2, nu_fuel=1, d_fuel=2)
+    with pytest.raises(IdentificationError, match="not identifiable"):
+        fit_two_input(recs, s, sample_time=0.1)
+
+
+# --- the whole stage on a synthetic drive ---------------------------------------------------
+@pytest.fixture(scope="module")
+def identified():
+    train = drive_logs(synthetic_drive(seed=0))
+    held = drive_logs(synthetic_drive(seed=1, repeats=1))
+    grid = parse_grid([f"ne={ne:g}:tr={tr:g}" for ne, tr, _ in POINTS])
+    return identify_network(train, facts=EngineFacts(**FACTS), grid=grid, validate=held,
+                            sigma_noise=NOISE)
+
+
+def test_relative_gains_of_both_paths_are_recovered(identified):
+    """Each point has 120 s with throttle steps and a +-3 % fuel PRBS.
+
+    Measured (seed 0): at R2-R4 both gains within 10 % of the engine's (air -4.7, -6.0,
+    -4.4 %; fuel -2.1, -8.7, +1.1 %); at R1, the lowest throttle of the lowest speed, where
+    the true network extrapolates its edge model below the centre, the air gain's interval
+    is too wide (refused) and the fuel gain 36 % low: the bias of a local linear model
+    where the engine is not locally linear, which the intervals do not cover.
+    """
+    for fit in identified.regions[1:]:
+        truth = true_relative_gains(fit.steady["ne_e"], fit.steady["tr_e"], fit.steady["fp_e"])
+        for path in ("air", "fuel"):
+            m = fit.models[path]
+            assert m is not None, fit.reasons.get(path)
+            assert m.quality["gain_rel"] == pytest.approx(truth[path], rel=0.10)
+            assert m.quality["seconds"] > 60
+    assert identified.regions[0].models["air"] is None
+    assert "too little information" in identified.regions[0].reasons["air"]
+
+
+def test_network_beats_the_naive_baseline_on_held_out_data(identified):
+    assert identified.fit_percent > identified.baseline_evaluation.fit_percent
+    ceiling = identified.ceiling[0]
+    assert identified.fit_percent < ceiling
+    assert identified.network.meta["identify"]["baseline"]["fit_percent"] == pytest.approx(
+        identified.baseline_evaluation.fit_percent)
+
+
+# --- the command --------------------------------------------------------------------------
+def _options():
+    grid = [a for ne, tr, _ in POINTS for a in ("--grid", f"ne={ne:g}:tr={tr:g}")]
+    return ["--cylinders", "6", "--displacement", "2771", "--injector-flow", "258.64",
+            "--dead-time", "0.4033", *grid]
+
+
+def test_cli_writes_a_network_that_simulates(tmp_path):
+    src = tmp_path / "drive.parquet"
+    write_table(synthetic_drive(seed=0).frame, src, kind="signals", meta={"sample_time": 1 / 15})
+    out = tmp_path / "net.parquet"
+    res = CliRunner().invoke(main, ["identify", str(src), *_options(), "--report",
+                                    str(tmp_path / "rep"), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "counted" in res.output and "naive global ARX" in res.output
+    net = read_network(out)
+    assert net.air is not None and net.fuel is not None
+    for m in net.fuel.models:
+        assert {"gain_std", "seconds", "a_std", "b_std"} <= set(m.quality)
+        assert ("fit_percent" in m.quality) == (m.quality["seconds_holdout"] > 0)
+    assert (tmp_path / "rep" / "report.md").read_text().count("naive global ARX") == 1
+    sim = CliRunner().invoke(main, ["simulate", "--model", str(out), str(src), "-o",
+                                    str(tmp_path / "sim.parquet")])
+    assert sim.exit_code == 0, sim.output
+
+
+def test_cli_refuses_without_engine_facts(tmp_path):
+    src = tmp_path / "drive.parquet"
+    write_table(synthetic_drive(seed=0, dwell=20, repeats=1).frame, src, kind="signals",
+                meta={"sample_time": 1 / 15})
+    res = CliRunner().invoke(main, ["identify", str(src), "-o", str(tmp_path / "n.parquet")])
+    assert res.exit_code == 1
+    assert "--cylinders" in res.output and "--injector-flow" in res.output
+
+
+def test_cli_exits_1_below_zero_fit_unless_forced(tmp_path):
+    """Held out: a drive whose lambda the training drive cannot predict (another sensor
+    offset and a reversed fuel trim); the network is refused, --force writes it."""
+    src, bad = tmp_path / "drive.parquet", tmp_path / "bad.parquet"
+    write_table(synthetic_drive(seed=0, dwell=40).frame, src, kind="signals",
+                meta={"sample_time": 1 / 15})
+    frame = synthetic_drive(seed=1, dwell=30, repeats=1).frame
+    frame["lambda"] = 2.0 - frame["lambda"]  # lean where it was rich: nothing fits
+    write_table(frame, bad, kind="signals", meta={"sample_time": 1 / 15})
+    out = tmp_path / "net.parquet"
+    args = ["identify", str(src), "--validate", str(bad), *_options(), "-o", str(out)]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 1 and "below 0 %" in res.output and not out.exists()
+    res = CliRunner().invoke(main, [*args, "--force"])
+    assert res.exit_code == 0 and out.exists()
+    assert math.isfinite(read_network(out).meta["identify"]["fit_percent"])
