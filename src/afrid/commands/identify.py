@@ -8,14 +8,13 @@ from ._common import handle_errors, info, output_option, refuse_terminal_stdout
 
 _EXAMPLES = """\b
 Examples:
-  afrid synth --drive --fuel-trim-prbs 3 --seed 1 -o drive1.csv
-  afrid synth --drive --fuel-trim-prbs 3 --seed 2 -o drive2.csv
-  afrid import drive1.csv --keep MAP,Gego,DFCO,CLT -o drive1.parquet
-  afrid import drive2.csv --keep MAP,Gego,DFCO,CLT -o drive2.parquet
+  afrid synth --drive --fuel-trim-prbs 3 --seed 1 --format parquet -o drive1.parquet
+  afrid synth --drive --fuel-trim-prbs 3 --seed 2 --format parquet -o drive2.parquet
   afrid identify drive1.parquet --validate drive2.parquet --cylinders 6 \\
       --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\
       --report report/ -o net.parquet
-  afrid identify drive1.parquet --grid ne=1000,1500,2000 --grid tr=4,6,8 --cylinders 6 \\
+  afrid identify drive1.parquet --grid ne=1000:tr=3.9,4.6,5.5 --grid ne=1500:tr=5.7,6.3,7.2 \\
+      --grid ne=2000:tr=7.1,7.8,9 --cylinders 6 \\
       --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet
   afrid inspect net.parquet
 """

@@ -63,12 +63,12 @@ def drive_logs(table: Table, rules: DataRules | None = None) -> list[DriveLog]:
                     "tr=CHANNEL)" if col == "tr" else "")
             table.numeric(col)  # raises the one missing-column error
             raise DataError(f"{table.source}: column {col!r} missing{hint}")
-    declared = table.meta.get("sample_time")
-    if declared is None:
-        raise DataError(f"{table.source}: no 'sample_time' in the metadata; is it the output of "
-                        "afrid import?")
-    ts = finite(declared, f"{table.source}: metadata 'sample_time'")
     frame = table.frame
+    declared = table.meta.get("sample_time")
+    # a table without the metadata (a model-rate drive of afrid synth --drive, another
+    # tool's export) has its sample time in its uniform time axis
+    ts = (finite(declared, f"{table.source}: metadata 'sample_time'") if declared is not None
+          else time_step(frame["time"].to_numpy(dtype=float), table.source))
     groups = ([(str(k), g) for k, g in frame.groupby("log", sort=False)]
               if "log" in frame.columns else [(table.source, frame)])
     out = []

@@ -82,6 +82,17 @@ def _score(series: list[Series], ts: float) -> Evaluation:
             return -math.inf
         return 100.0 * (1.0 - float(np.linalg.norm(e[mask])) / den) if den > 0 else math.nan
 
+    with np.errstate(all="ignore"):
+        return _figures(y, ys, reg, e, ts, series)
+
+
+def _figures(y, ys, reg, e, ts, series) -> Evaluation:
+    def fit(mask: np.ndarray) -> float:
+        den = float(np.linalg.norm(y[mask] - y[mask].mean()))
+        if not np.all(np.isfinite(e[mask])):
+            return -math.inf
+        return 100.0 * (1.0 - float(np.linalg.norm(e[mask])) / den) if den > 0 else math.nan
+
     every = np.ones(y.size, dtype=bool)
     per = {int(h): fit(reg == h) for h in np.unique(reg) if h >= 0 and (reg == h).sum() > 10}
     rmse = float(np.sqrt(np.mean(e**2))) if np.all(np.isfinite(e)) else math.inf
@@ -127,7 +138,8 @@ class Baseline:
             spans = evaluation_stretches(log, mask, warm)
             t, lam = log.column("time"), log.column("lambda")
             for (_, a, b), rec in zip(spans, self.records(log, spans), strict=True):
-                sim = simulate_record(m.a_air, m.b_air, m.a_fuel, m.b_fuel, rec)
+                with np.errstate(all="ignore"):  # a diverging baseline scores -inf
+                    sim = simulate_record(m.a_air, m.b_air, m.a_fuel, m.b_fuel, rec)
                 series.append(Series(log=log.name, time=t[a:b], measured=lam[a:b],
                                      simulated=sim[rec.start:] + self.means["lambda"],
                                      region=reg[a:b]))

@@ -59,7 +59,7 @@ class EngineFacts:
     Examples
     --------
     >>> f = EngineFacts(cylinders=6, displacement=2771, injector_flow=258.64, dead_time=0.4033)
-    >>> round(f.k_inj, 6), round(f.fuel_mass(3.7), 5)
+    >>> round(f.k_inj, 6), round(float(f.fuel_mass(3.7)), 5)
     (0.003211, 0.01059)
     """
 

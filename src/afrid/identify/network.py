@@ -88,7 +88,7 @@ def _assemble(fits: Sequence[RegionFit], delta: int, lth: float) -> Network:
         if not present:
             reasons = "; ".join(f"{f.point.op}: {f.reasons.get(path, '')}" for f in fits)
             raise IdentificationError(
-                f"no region gave a {path}-path model, so there is no network to write "
+                f"no region gave an {path}-path model, so there is no network to write "
                 f"({reasons or 'no region'})"
             )
         widths = validity_widths([p for p, _ in present],

@@ -1,0 +1,212 @@
+"""Targets of `afrid identify` (issue 12): honest uncertainty, accuracy, prediction, real
+logs, speed. Prints the figures; run `python benchmarks/bench_identify.py [--quick]`.
+
+The virtual car (afrid.car, `afrid synth --drive`) drives the shipped 12-minute cycle; each
+drive is logged as a Speeduino .mlg (the logger's stale first record switched off: the
+import of that quirk is another branch's work), imported with `afrid import`, identified on
+one seed and validated on another. Baselines on the same data: the naive global two-input
+ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS, degree 2, the
+`bench` extra) on the same inputs (PW and MAP), both free-run on the same held-out stretches.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from afrid.car import EcuConfig, Engine, Logger, synthesize_drive
+from afrid.car.cycle import standard_cycle
+from afrid.car.ecu import FuelTrimPrbs, SpeeduinoControl
+from afrid.car.engine import steady_air, steady_fuel
+from afrid.car.logfiles import write_log
+from afrid.errors import IdentificationError
+from afrid.files import read_table
+from afrid.identify import drive_logs, identify_network, require_facts
+from afrid.identify.evaluate import evaluation_stretches
+from afrid.paper import ALL_OPS, published_network
+
+ROOT = Path(__file__).resolve().parents[1]
+LONG = ROOT / "tests" / "data" / "mlg" / "long.mlg"
+FACTS = dict(cylinders=6, displacement=2771.0, injector_flow=258.6442953020134,
+             dead_time=0.4033)
+MODES = {"open loop": dict(ego=False, trim=None), "closed loop": dict(ego=True, trim=None),
+         "open loop + fuel-trim PRBS 3 %": dict(ego=False, trim=3.0)}
+SENSOR_NOISE = 0.004  # the car's wideband noise (Sensors.lambda_noise)
+
+
+def engine() -> Engine:
+    return Engine(network=published_network(fuel_ops=ALL_OPS), name="paper-all-fuel")
+
+
+def drive(tmp: Path, name: str, seed: int, mode: dict, cycle=None) -> Path:
+    ecu = EcuConfig(control=SpeeduinoControl() if mode["ego"] else SpeeduinoControl(ego=None),
+                    trim=None if mode["trim"] is None else FuelTrimPrbs(
+                        amplitude=mode["trim"] / 100))
+    run = synthesize_drive(engine(), cycle, ecu=ecu, seed=seed,
+                           logger=Logger(stale_first=False))
+    mlg = tmp / f"{name}.mlg"
+    write_log(run.records, mlg, "mlg")
+    out = tmp / f"{name}.parquet"
+    subprocess.run([sys.executable, "-m", "afrid", "import", str(mlg), "--keep",
+                    "MAP,Gego,DFCO,CLT", "--rate", "15", "-o", str(out)], check=True,
+                   capture_output=True)
+    return out
+
+
+def truth_gains(ne: float, tr: float, fp: float) -> dict[str, float]:
+    e = engine()
+    h = 0.005
+    ga = float(steady_air(e, ne, tr + h) - steady_air(e, ne, tr - h)) / (2 * h)
+    gf = float(steady_fuel(e, ne, tr, fp + 0.5) - steady_fuel(e, ne, tr, fp - 0.5))
+    ma = float(steady_air(e, ne, tr))
+    mf = float(steady_fuel(e, ne, tr, fp))
+    return {"air": ga, "fuel": gf, "air_rel": ga / ma, "fuel_rel": -gf / mf}
+
+
+def frols_fit(train_logs, val_logs, res) -> float:
+    """FROLS polynomial NARX (degree 2) on (MAP, fp) -> lambda, free-run held out."""
+    try:
+        from sysidentpy.basis_function import Polynomial
+        from sysidentpy.model_structure_selection import FROLS
+        from sysidentpy.parameter_estimation import LeastSquares
+    except ImportError:
+        return math.nan
+    cols = ("MAP", "fp")
+    xs, ys = [], []
+    for log in train_logs:
+        for w, _, b in evaluation_stretches(log, log.keep, 1.0):
+            xs.append(np.column_stack([log.column(c)[w:b] for c in cols]))
+            ys.append(log.column("lambda")[w:b, None])
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    mx, my = x.mean(axis=0), y.mean()
+    model = FROLS(order_selection=True, n_info_values=20, ylag=2, xlag=[[1, 2, 4, 6, 8]] * 2,
+                  info_criteria="aic", estimator=LeastSquares(),
+                  basis_function=Polynomial(degree=2))
+    model.fit(X=x - mx, y=y - my)
+    err, dev = [], []
+    lag = model.max_lag
+    for log in val_logs:
+        for w, a, b in evaluation_stretches(log, log.keep, 1.0):
+            if a - w < lag:
+                continue
+            xv = np.column_stack([log.column(c)[w:b] for c in cols]) - mx
+            yv = log.column("lambda")[w:b, None] - my
+            ys = model.predict(X=xv, y=yv[:lag])
+            err.append((yv - ys)[a - w:, 0])
+            dev.append(yv[a - w:, 0])
+    e, d = np.concatenate(err), np.concatenate(dev)
+    if not np.all(np.isfinite(e)):
+        return -math.inf
+    return 100 * (1 - np.linalg.norm(e) / np.linalg.norm(d - d.mean()))
+
+
+def car_targets(tmp: Path, seeds) -> None:
+    facts = require_facts(**FACTS)
+    print("## Virtual car: train on seed s, validate on seed s + 10\n")
+    print("| mode | seed | network fit % | naive ARX % | FROLS NARX % | ceiling % | "
+          "reported models | truth in 95 % (g/cyl) | truth in 95 % (relative) | "
+          "points >= 60 s: |gain err| max air / fuel % |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, mode in MODES.items():
+        for seed in seeds:
+            tag = f"{label.split()[0]}{'t' if mode['trim'] else ''}{'c' if mode['ego'] else ''}"
+            tr_path = drive(tmp, f"{tag}{seed}", seed, mode)
+            va_path = drive(tmp, f"{tag}{seed + 10}", seed + 10, mode)
+            train = drive_logs(read_table(tr_path))
+            val = drive_logs(read_table(va_path))
+            res = identify_network(train, facts=facts, validate=val, sigma_noise=SENSOR_NOISE)
+            inside = inside_rel = n = 0
+            errs = {"air": [], "fuel": []}
+            for f in res.regions:
+                for path in ("air", "fuel"):
+                    m = f.models.get(path)
+                    if m is None:
+                        continue
+                    t = truth_gains(m.ne_e, m.tr_e, f.steady["fp_e"])
+                    q = m.quality
+                    n += 1
+                    inside += abs(q["gain"] - t[path]) <= 1.96 * q["gain_std"]
+                    inside_rel += abs(q["gain_rel"] - t[f"{path}_rel"]) <= 1.96 * q[
+                        "gain_rel_std"]
+                    if f.seconds >= 60:
+                        errs[path].append(100 * abs(q["gain"] / t[path] - 1))
+            nar = frols_fit(train, val, res)
+            worst = " / ".join(f"{max(v):.1f}" if v else "-" for v in errs.values())
+            be = res.baseline_evaluation
+            print(f"| {label} | {seed} | {res.fit_percent:.1f} | {be.fit_percent:.1f} | "
+                  f"{nar:.1f} | {res.ceiling[0]:.1f} | {n} | {inside}/{n} | "
+                  f"{inside_rel}/{n} | {worst} |", flush=True)
+
+
+def real_log(tmp: Path) -> None:
+    out = tmp / "long.parquet"
+    subprocess.run([sys.executable, "-m", "afrid", "import", str(LONG), "--keep",
+                    "MAP,CLT,Gego", "-o", str(out)], check=True, capture_output=True)
+    # long.mlg's tune is not shipped with it: the facts are a guess, so only fits and
+    # refusals mean anything here, not the g/cyl gains
+    facts = require_facts(cylinders=4, displacement=1600, injector_flow=220, dead_time=1.0)
+    print("\n## Real log: tests/data/mlg/long.mlg (last 30 % held out)\n")
+    try:
+        res = identify_network(drive_logs(read_table(out)), facts=facts)
+    except IdentificationError as exc:
+        print(f"refused (exit 1 in the command): {exc}")
+        return
+    for f in res.regions:
+        got = [p for p in ("air", "fuel") if f.models.get(p) is not None]
+        print(f"- {f.point.describe()}: {f.seconds:.1f} s, models: {', '.join(got) or 'none'}")
+    be = res.baseline_evaluation
+    print(f"\nnetwork {res.fit_percent:.1f} %, naive ARX "
+          f"{be.fit_percent if be else math.nan:.1f} %, estimated ceiling {res.ceiling[0]:.1f} %"
+          f" over {res.evaluation.seconds:.1f} s held out")
+
+
+def speed(tmp: Path) -> None:
+    cyc = standard_cycle()
+    parts = []
+    for i in range(5):
+        c = cyc.copy()
+        c["time"] = c["time"] + i * (float(cyc["time"].iloc[-1]) + 0.1)
+        parts.append(c)
+    import pandas as pd
+
+    hour = pd.concat(parts, ignore_index=True)
+    ecu = EcuConfig(trim=FuelTrimPrbs(amplitude=0.03))
+    run = synthesize_drive(engine(), hour, ecu=ecu, seed=5, logger=Logger(stale_first=False))
+    mlg = tmp / "hour.mlg"
+    write_log(run.records, mlg, "mlg")
+    out = tmp / "hour.parquet"
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "afrid", "import", str(mlg), "--keep",
+                    "MAP,Gego,DFCO,CLT", "--rate", "15", "-o", str(out)], check=True,
+                   capture_output=True)
+    t1 = time.perf_counter()
+    args = [sys.executable, "-m", "afrid", "identify", str(out), "--cylinders", "6",
+            "--displacement", "2771", "--injector-flow", "258.64", "--dead-time", "0.4033",
+            "--force", "-o", str(tmp / "hour.net.parquet")]
+    subprocess.run(args, check=True, capture_output=True)
+    t2 = time.perf_counter()
+    print(f"\n## Speed: {run.records.n_records} records ({len(hour) * 0.1 / 60:.0f} min)\n")
+    print(f"import {t1 - t0:.2f} s, identify {t2 - t1:.2f} s, total {t2 - t0:.2f} s "
+          "(fresh interpreters; target 10 s)")
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if "--speed" not in sys.argv:
+            car_targets(tmp, [1] if quick else [1, 2, 3])
+        real_log(tmp)
+        speed(tmp)
+    json.dumps({})
+
+
+if __name__ == "__main__":
+    main()
