@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -45,6 +46,22 @@ class DriveLog:
 
     def has(self, name: str) -> bool:
         return name in self.frame.columns
+
+    @cached_property
+    def _segment(self) -> np.ndarray:
+        return (self.frame["segment"].to_numpy() if self.has("segment")
+                else np.zeros(len(self.frame), dtype=int))
+
+    def finite(self, columns: Sequence[str]) -> np.ndarray:
+        """Samples where every one of ``columns`` is finite."""
+        key = tuple(columns)
+        cache = self.__dict__.setdefault("_finite", {})
+        if key not in cache:
+            ok = np.ones(len(self.frame), dtype=bool)
+            for c in columns:
+                ok &= np.isfinite(self.column(c))
+            cache[key] = ok
+        return cache[key]
 
 
 def drive_logs(table: Table, rules: DataRules | None = None) -> list[DriveLog]:
@@ -104,13 +121,8 @@ def stretches(mask: np.ndarray, min_samples: int) -> list[tuple[int, int]]:
 def warm_start(log: DriveLog, start: int, warm: int, columns: Sequence[str]) -> int:
     """The first sample of the warm-up before ``start``: up to ``warm`` samples of the same
     running segment with finite ``columns``."""
-    seg = log.frame["segment"].to_numpy() if log.has("segment") else None
-    first = start
-    while first > 0 and start - first < warm:
-        k = first - 1
-        if seg is not None and seg[k] != seg[start]:
-            break
-        if not all(np.isfinite(log.frame[c].iat[k]) for c in columns):
-            break
-        first = k
-    return first
+    lo = max(start - warm, 0)
+    seg = log._segment[lo:start]
+    ok = (seg == log._segment[start]) & log.finite(columns)[lo:start]
+    bad = np.flatnonzero(~ok)
+    return int(lo + bad[-1] + 1) if bad.size else lo

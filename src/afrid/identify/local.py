@@ -37,7 +37,6 @@ from .twoinput import (
     fit_percent,
     fit_two_input,
     search_two_input,
-    with_jackknife,
 )
 
 __all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
@@ -216,7 +215,6 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
             est, sel, ny=settings.ny, nu=settings.nu,
             d_max=max(1, int(round(settings.d_max_seconds / ts))))
         joint = fit_two_input(records, structure, sample_time=ts)
-        joint = with_jackknife(joint, records, sample_time=ts)
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     figures: dict[str, Any] = {

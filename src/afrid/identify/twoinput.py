@@ -16,8 +16,9 @@ dynamics). Identification in two stages:
    ``(ny, nu_a, d_a, nu_f, d_f)`` of the search is estimated as a two-input ARX with a common
    denominator (least squares from one QR of every lag, the same identity as
    :func:`afrid.arx.search_structure`), simulated free-run on the selection records, and chosen
-   by :func:`afrid.arx.choose_structure`. Delays first (orders fixed), then orders around the
-   best delays: 2 x 49 + 108 candidates instead of 588.
+   by :func:`afrid.arx.choose_structure`. Delays first (orders fixed, by coordinates), then
+   the orders at those delays, then the delays +-1 at the best orders: about 60 candidates
+   instead of the 1,452 of the full grid.
 2. **Output error** refinement of the chosen structure with a denominator per path
    (Gauss-Newton on the free-run residuals, started from the ARX estimate): least squares
    on the equation error is biased by white sensor noise; the free-run residual is not.
@@ -25,7 +26,9 @@ dynamics). Identification in two stages:
 Standard deviations come from the Jacobian of the free-run residuals with a Newey-West
 (Bartlett, :data:`HAC_SECONDS`) estimate of the residuals' autocorrelation: the residuals of
 a local linear model of a drive are not white (the operating point wanders in the region),
-and the plain ``sigma^2 (J^T J)^-1`` would report intervals several times too narrow.
+and the plain ``sigma^2 (J^T J)^-1`` would report intervals several times too narrow. A
+static gain's standard deviation is the larger of that and a delete-a-group jackknife over
+the records (:func:`_jackknife`).
 """
 
 from __future__ import annotations
@@ -45,14 +48,16 @@ from ..arx import COND_LIMIT, DEFAULT_REL_TOL, _r_factor, _scaled_cond, choose_s
 from ..errors import IdentificationError
 
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "Record", "Structure", "TwoInputModel",
-           "search_two_input", "fit_two_input", "with_jackknife", "simulate_record",
-           "fit_percent"]
+           "search_two_input", "fit_two_input", "simulate_record", "fit_percent"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
 HAC_SECONDS = 2.0
 INPUTS = ("air", "fuel")
-#: groups of records left out in turn by :func:`with_jackknife`
+#: groups of records left out in turn by :func:`_jackknife`
 JACKKNIFE_GROUPS = 8
+#: most selection samples a structure search simulates (the choice needs no more; the cost
+#: of the search grows with them: 1 h of log otherwise takes a minute)
+SEARCH_SAMPLES = 3000
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,17 +138,12 @@ class TwoInputModel:
 
     def gain_std(self, path: str) -> float:
         """Standard deviation of :meth:`gain`: the delta method on ``cov``, or the jackknife
-        over groups of records where that is larger (:func:`with_jackknife`)."""
+        over groups of records where that is larger (:func:`_jackknife`)."""
         return max(self.gain_std_sandwich(path), self.jackknife.get(path, 0.0))
 
     def gain_std_sandwich(self, path: str) -> float:
         """Standard deviation of :meth:`gain` by the delta method on ``cov``."""
-        a, b = self.coefficients(path)
-        den = 1.0 + a.sum()
-        grad = np.zeros(self.cov.shape[0])
-        sa, sb = self._blocks()[path]
-        grad[sa] = -b.sum() / den**2
-        grad[sb] = 1.0 / den
+        grad = _gain_gradient(self, path)
         return float(math.sqrt(max(grad @ self.cov @ grad, 0.0)))
 
     def std(self, path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -162,10 +162,12 @@ class TwoInputModel:
 # simulation
 # --------------------------------------------------------------------------------------------
 def _path_response(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Free run of ``B/A`` on ``u`` from the steady state at ``u[0]``."""
+    """Free run of ``B/A`` on ``u`` (along its last axis) from the steady state at ``u[0]``."""
     den = 1.0 + a.sum()
     g = b.sum() / den if den != 0 else math.inf
-    return lfilter(np.r_[0.0, b], np.r_[1.0, a], u - u[0]) + g * u[0]
+    u0 = u[..., :1]
+    num = np.concatenate(([0.0], b))
+    return lfilter(num, np.concatenate(([1.0], a)), u - u0, axis=-1) + g * u0
 
 
 def simulate_record(a_air: np.ndarray, b_air: np.ndarray, a_fuel: np.ndarray,
@@ -174,14 +176,47 @@ def simulate_record(a_air: np.ndarray, b_air: np.ndarray, a_fuel: np.ndarray,
     return _path_response(a_air, b_air, rec.ua) + _path_response(a_fuel, b_fuel, rec.uf)
 
 
-def _residuals(coef: tuple[np.ndarray, ...], records: Sequence[Record],
+@dataclass(frozen=True, eq=False)
+class _Batch:
+    """Records stacked in rows (padded at the end with their last value, which a causal
+    filter never sees before the end), so one ``lfilter`` call runs them all."""
+
+    ua: np.ndarray
+    uf: np.ndarray
+    y: np.ndarray
+    scored: np.ndarray
+    counts: np.ndarray
+
+    @classmethod
+    def of(cls, records: Sequence[Record]) -> _Batch:
+        n = max((r.y.size for r in records), default=0)
+        shape = (len(records), n)
+        ua, uf, y = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+        scored = np.zeros(shape, dtype=bool)
+        for i, r in enumerate(records):
+            m = r.y.size
+            for dst, src in ((ua, r.ua), (uf, r.uf), (y, r.y)):
+                dst[i, :m] = src
+                dst[i, m:] = src[-1] if m else 0.0
+            scored[i, r.start:m] = True
+        return cls(ua=ua, uf=uf, y=y, scored=scored, counts=scored.sum(axis=1))
+
+
+def _batch(records: Sequence[Record] | _Batch) -> _Batch:
+    return records if isinstance(records, _Batch) else _Batch.of(records)
+
+
+def _residuals(coef: tuple[np.ndarray, ...], records: Sequence[Record] | _Batch,
                offsets: bool) -> np.ndarray:
-    out = []
+    b = _batch(records)
+    if b.y.size == 0:
+        return np.empty(0)
     with np.errstate(all="ignore"):
-        for rec in records:
-            e = rec.y[rec.start:] - simulate_record(*coef, rec)[rec.start:]
-            out.append(e - e.mean() if offsets else e)
-    return np.concatenate(out) if out else np.empty(0)
+        e = b.y - _path_response(coef[0], coef[1], b.ua) - _path_response(coef[2], coef[3],
+                                                                          b.uf)
+        if offsets:
+            e = e - (np.where(b.scored, e, 0.0).sum(axis=1) / np.maximum(b.counts, 1))[:, None]
+    return e[b.scored]
 
 
 def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
@@ -190,6 +225,17 @@ def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
     if not np.all(np.isfinite(residual)):
         return -math.inf
     return 100.0 * (1.0 - float(np.linalg.norm(residual)) / den) if den > 0 else math.nan
+
+
+def _first(records: Sequence[Record], samples: int) -> list[Record]:
+    """The records in order until ``samples`` scored samples."""
+    out, n = [], 0
+    for r in records:
+        if n >= samples:
+            break
+        out.append(r)
+        n += r.n_scored
+    return out
 
 
 def _scored_y(records: Sequence[Record], offsets: bool) -> np.ndarray:
@@ -246,8 +292,8 @@ def _arx_theta(r_full: np.ndarray, s: Structure, ny_max: int, nb_max: int
 
 def _split(theta: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
     a = theta[: s.ny]
-    b_air = np.r_[np.zeros(s.d_air), theta[s.ny: s.ny + s.nu_air]]
-    b_fuel = np.r_[np.zeros(s.d_fuel), theta[s.ny + s.nu_air:]]
+    b_air = np.concatenate((np.zeros(s.d_air), theta[s.ny: s.ny + s.nu_air]))
+    b_fuel = np.concatenate((np.zeros(s.d_fuel), theta[s.ny + s.nu_air:]))
     return a, b_air, a, b_fuel
 
 
@@ -256,7 +302,7 @@ class _Search:
     r_full: np.ndarray
     ny_max: int
     nb_max: int
-    sel: Sequence[Record]
+    sel: _Batch
     offsets: bool
     sel_y_ss: float
 
@@ -300,25 +346,44 @@ def search_two_input(
             f"too few estimation samples: {m.shape[0]} regression rows for up to {p_max} "
             "parameters; log longer stretches in this region"
         )
+    sel = _first(sel, SEARCH_SAMPLES)
     y_sel = _scored_y(sel, offsets)
-    search = _Search(r_full=_r_factor(m), ny_max=ny[1], nb_max=nb_max, sel=sel,
+    search = _Search(r_full=_r_factor(m), ny_max=ny[1], nb_max=nb_max, sel=_Batch.of(sel),
                      offsets=offsets, sel_y_ss=float(y_sel @ y_sel))
     mid_ny, mid_nu = min(max(2, ny[0]), ny[1]), nu[1]
-    rows = [search.score(Structure(ny=mid_ny, nu_air=mid_nu, d_air=da, nu_fuel=mid_nu,
-                                   d_fuel=df))
-            for da in range(d_max + 1) for df in range(d_max + 1)]
-    stage1 = pd.DataFrame(rows)
-    best = stage1.loc[choose_structure(stage1, rel_tol=0.0)]
-    near = lambda d: range(max(0, d - 1), min(d_max, d + 1) + 1)  # noqa: E731
+    scored: dict[tuple[int, int], dict[str, Any]] = {}
+
+    def delays(da: int, df: int) -> dict[str, Any]:
+        if (da, df) not in scored:
+            scored[(da, df)] = search.score(Structure(ny=mid_ny, nu_air=mid_nu, d_air=da,
+                                                      nu_fuel=mid_nu, d_fuel=df))
+        return scored[(da, df)]
+
+    # delays by coordinates (each delay over its range with the other fixed, twice): 4 x 11
+    # free runs instead of the 121 of the full grid, the same choice on the virtual car
+    da, df = d_max // 2, d_max // 2
+    for _ in range(2):
+        da = min(range(d_max + 1), key=lambda d: delays(d, df)["ssr_sim"])
+        df = min(range(d_max + 1), key=lambda d: delays(da, d)["ssr_sim"])
+    rows = list(scored.values())
     seen = {tuple(r[k] for k in ("ny", "nu_air", "d_air", "nu_fuel", "d_fuel")) for r in rows}
+
+    def add(n_y: int, nua: int, d_a: int, nuf: int, d_f: int) -> None:
+        if (n_y, nua, d_a, nuf, d_f) not in seen and 0 <= d_a <= d_max and 0 <= d_f <= d_max:
+            seen.add((n_y, nua, d_a, nuf, d_f))
+            rows.append(search.score(Structure(ny=n_y, nu_air=nua, d_air=d_a, nu_fuel=nuf,
+                                               d_fuel=d_f)))
+
+    # orders at the best delays, then the delays +-1 around the best orders
     for n_y in range(ny[0], ny[1] + 1):
         for nua in range(nu[0], nu[1] + 1):
             for nuf in range(nu[0], nu[1] + 1):
-                for da in near(int(best["d_air"])):
-                    for df in near(int(best["d_fuel"])):
-                        if (n_y, nua, da, nuf, df) not in seen:
-                            rows.append(search.score(Structure(
-                                ny=n_y, nu_air=nua, d_air=da, nu_fuel=nuf, d_fuel=df)))
+                add(n_y, nua, da, nuf, df)
+    top = pd.DataFrame(rows).loc[lambda t: t["d_air"].eq(da) & t["d_fuel"].eq(df)]
+    top = top.loc[choose_structure(top, rel_tol=rel_tol)]
+    for dda in (-1, 0, 1):
+        for ddf in (-1, 0, 1):
+            add(int(top["ny"]), int(top["nu_air"]), da + dda, int(top["nu_fuel"]), df + ddf)
     table = pd.DataFrame(rows)
     pick = choose_structure(table, rel_tol=rel_tol)
     row = table.loc[pick]
@@ -350,14 +415,12 @@ def _hac(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int], window: int) ->
 
 def _unpack(x: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
     p_air = s.ny + s.nu_air
-    return (x[: s.ny], np.r_[np.zeros(s.d_air), x[s.ny: p_air]],
-            x[p_air: p_air + s.ny], np.r_[np.zeros(s.d_fuel), x[p_air + s.ny:]])
+    return (x[: s.ny], np.concatenate((np.zeros(s.d_air), x[s.ny: p_air])),
+            x[p_air: p_air + s.ny], np.concatenate((np.zeros(s.d_fuel), x[p_air + s.ny:])))
 
 
 def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float,
-                  offsets: bool = True, refine: bool = True,
-                  start: TwoInputModel | None = None, covariance: bool = True
-                  ) -> TwoInputModel:
+                  offsets: bool = True, refine: bool = True) -> TwoInputModel:
     """Estimate structure ``s`` on ``records``: ARX, then (``refine``) output error.
 
     Raises
@@ -381,29 +444,25 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
     method = "arx"
     x = np.r_[theta[: s.ny], theta[s.ny: s.ny + s.nu_air], theta[: s.ny],
               theta[s.ny + s.nu_air:]]
-    if start is not None and start.method == "oe":
-        x = np.r_[start.a_air, start.b_air[s.d_air:], start.a_fuel, start.b_fuel[s.d_fuel:]]
+    batch = _Batch.of(records)
     if refine:
-        fun = lambda z: _residuals(_unpack(z, s), records, offsets)  # noqa: E731
-        res = least_squares(fun, x, method="lm", x_scale="jac", max_nfev=200 * (x.size + 1))
+        fun = lambda z: _residuals(_unpack(z, s), batch, offsets)  # noqa: E731
+        res = least_squares(fun, x, method="lm", x_scale="jac",
+                            max_nfev=200 * (x.size + 1))
         cand = _unpack(res.x, s)
         stable = all(np.max(np.abs(np.roots(np.r_[1.0, a]))) < 1.0 for a in (cand[0],
                                                                                 cand[2]))
         e_arx = fun(x)
         if stable and np.all(np.isfinite(res.fun)) and res.fun @ res.fun <= e_arx @ e_arx:
             coef, x, method = cand, res.x, "oe"
-    if not covariance:
-        return TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
-                             b_fuel=coef[3], cov=np.zeros((0, 0)), method=method,
-                             sigma2=math.nan, n_rows=0, cond=float(cond))
     z = x if method == "oe" else theta
     wrap = (lambda q: _unpack(q, s)) if method == "oe" else (lambda q: _split(q, s))
-    e = _residuals(wrap(z), records, offsets)
-    jac = _jacobian(lambda q: _residuals(wrap(q), records, offsets), z, e)
+    e = _residuals(wrap(z), batch, offsets)
+    jac = _jacobian(lambda q: _residuals(wrap(q), batch, offsets), z, e)
     n_off = len(records) if offsets else 0
     dof = max(e.size - z.size - n_off, 1)
     sigma2 = float(e @ e) / dof
-    lengths = [r.n_scored for r in records]
+    lengths = batch.counts.tolist()
     window = max(1, int(round(HAC_SECONDS / sample_time)))
     try:
         bread = np.linalg.inv(jac.T @ jac)
@@ -411,9 +470,10 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
         raise IdentificationError("the two inputs move together: the information matrix is "
                                   "singular") from None
     cov = bread @ _hac(jac, e, lengths, window) @ bread * (e.size / dof)
-    return TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
-                         b_fuel=coef[3], cov=cov, method=method, sigma2=sigma2,
-                         n_rows=int(e.size), cond=float(cond))
+    model = TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
+                          b_fuel=coef[3], cov=cov, method=method, sigma2=sigma2,
+                          n_rows=int(e.size), cond=float(cond))
+    return replace(model, jackknife=_jackknife(model, jac, e, lengths))
 
 
 def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
@@ -427,32 +487,41 @@ def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
     return jac
 
 
-def with_jackknife(model: TwoInputModel, records: Sequence[Record], *, sample_time: float,
-                   groups: int = JACKKNIFE_GROUPS) -> TwoInputModel:
-    """``model`` with delete-a-group jackknife standard deviations of its static gains.
+def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
+               lengths: Sequence[int], groups: int = JACKKNIFE_GROUPS) -> dict[str, float]:
+    """Delete-a-group jackknife standard deviations of the static gains, linearised.
 
-    The records (in time order) are dealt into ``groups`` groups; the model is refitted
-    without each group in turn, started from ``model``. The jackknife sees what changes from
+    The records (in time order) are dealt into ``groups`` groups; leaving group ``g`` out
+    moves the estimate by one Gauss-Newton step, ``-(J^T J - J_g^T J_g)^-1 J_g^T e_g`` (the
+    full fit has ``J^T e = 0``), so no refit is needed. The jackknife sees what changes from
     one visit of the region to the next (a VE error, a slightly other operating point, the
-    curvature of the static map), which the sandwich covariance of one fit does not.
+    curvature of the static map), which the covariance of one fit does not.
     """
-    g = min(groups, len(records))
+    g = min(groups, len(lengths))
     if g < 3:
-        return model
-    label = np.arange(len(records)) % g
-    gains = {p: [] for p in INPUTS}
+        return {}
+    label = np.repeat(np.arange(len(lengths)) % g, lengths)
+    info = jac.T @ jac
+    grads = {p: _gain_gradient(model, p) for p in INPUTS}
+    moves = {p: [] for p in INPUTS}
     for i in range(g):
-        part = [r for r, lab in zip(records, label, strict=True) if lab != i]
+        rows = label == i
+        jg = jac[rows]
         try:
-            m = fit_two_input(part, model.structure, sample_time=sample_time, start=model,
-                              covariance=False)
-        except IdentificationError:
-            continue
+            step = -np.linalg.solve(info - jg.T @ jg, jg.T @ e[rows])
+        except np.linalg.LinAlgError:
+            return {}
         for p in INPUTS:
-            gains[p].append(m.gain(p))
-    jk = {}
-    for p, vals in gains.items():
-        v = np.asarray(vals)
-        if v.size >= 3:
-            jk[p] = float(math.sqrt((v.size - 1) / v.size * np.sum((v - v.mean()) ** 2)))
-    return replace(model, jackknife=jk)
+            moves[p].append(float(grads[p] @ step))
+    return {p: float(math.sqrt((g - 1) / g * np.sum((np.asarray(v) - np.mean(v)) ** 2)))
+            for p, v in moves.items()}
+
+
+def _gain_gradient(model: TwoInputModel, path: str) -> np.ndarray:
+    a, b = model.coefficients(path)
+    den = 1.0 + a.sum()
+    grad = np.zeros(model.cov.shape[0])
+    sa, sb = model._blocks()[path]
+    grad[sa] = -b.sum() / den**2
+    grad[sb] = 1.0 / den
+    return grad
