@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -26,7 +27,6 @@ from afrid.car.cycle import standard_cycle
 from afrid.car.ecu import FuelTrimPrbs, SpeeduinoControl
 from afrid.car.engine import steady_air, steady_fuel
 from afrid.car.logfiles import write_log
-from afrid.errors import IdentificationError
 from afrid.files import read_table
 from afrid.identify import drive_logs, identify_network, require_facts
 from afrid.identify.evaluate import evaluation_stretches
@@ -153,10 +153,14 @@ def real_log(tmp: Path) -> None:
     # refusals mean anything here, not the g/cyl gains
     facts = require_facts(cylinders=4, displacement=1600, injector_flow=220, dead_time=1.0)
     print("\n## Real log: tests/data/mlg/long.mlg (last 30 % held out)\n")
-    try:
-        res = identify_network(drive_logs(read_table(out)), facts=facts)
-    except IdentificationError as exc:
-        print(f"refused (exit 1 in the command): {exc}")
+    res = identify_network(drive_logs(read_table(out)), facts=facts)
+    log = res.logs[0].selection
+    print(f"{log.total:.1f} s logged, {log.running:.1f} s running, {log.kept:.1f} s counted; "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in log.removed.items()))
+    if res.network is None:
+        for f in res.regions:
+            print(f"- {f.point.describe()}: {f.seconds:.1f} s: {f.reasons.get('air', '')}")
+        print(f"\nrefused (exit 1 in the command): {res.meta['error']}")
         return
     for f in res.regions:
         got = [p for p in ("air", "fuel") if f.models.get(p) is not None]
@@ -182,19 +186,29 @@ def speed(tmp: Path) -> None:
     mlg = tmp / "hour.mlg"
     write_log(run.records, mlg, "mlg")
     out = tmp / "hour.parquet"
+    import resource
+
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    c0 = cpu()
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "afrid", "import", str(mlg), "--keep",
                     "MAP,Gego,DFCO,CLT", "--rate", "15", "-o", str(out)], check=True,
                    capture_output=True)
     t1 = time.perf_counter()
+    c1 = cpu()
     args = [sys.executable, "-m", "afrid", "identify", str(out), "--cylinders", "6",
             "--displacement", "2771", "--injector-flow", "258.64", "--dead-time", "0.4033",
             "--force", "-o", str(tmp / "hour.net.parquet")]
     subprocess.run(args, check=True, capture_output=True)
     t2 = time.perf_counter()
+    c2 = cpu()
     print(f"\n## Speed: {run.records.n_records} records ({len(hour) * 0.1 / 60:.0f} min)\n")
-    print(f"import {t1 - t0:.2f} s, identify {t2 - t1:.2f} s, total {t2 - t0:.2f} s "
-          "(fresh interpreters; target 10 s)")
+    print(f"wall: import {t1 - t0:.2f} s, identify {t2 - t1:.2f} s, total {t2 - t0:.2f} s; "
+          f"CPU: import {c1 - c0:.2f} s, identify {c2 - c1:.2f} s, total {c2 - c0:.2f} s "
+          f"(fresh interpreters; target 10 s; load average {os.getloadavg()[0]:.1f})")
 
 
 def main() -> None:

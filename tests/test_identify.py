@@ -246,3 +246,23 @@ def test_cli_exits_1_below_zero_fit_unless_forced(tmp_path):
     res = CliRunner().invoke(main, [*args, "--force"])
     assert res.exit_code == 0 and out.exists()
     assert math.isfinite(read_network(out).meta["identify"]["fit_percent"])
+
+
+def test_a_mostly_idle_real_log_is_refused_with_its_reasons(tmp_path):
+    """long.mlg (Speeduino, mostly idle, TPS 0 % at idle): no air excitation anywhere."""
+    from pathlib import Path
+
+    mlg = Path(__file__).parent / "data" / "mlg" / "long.mlg"
+    table = tmp_path / "long.parquet"
+    res = CliRunner().invoke(main, ["import", str(mlg), "--keep", "MAP,CLT,Gego", "-o",
+                                    str(table)])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "net.parquet"
+    res = CliRunner().invoke(main, ["identify", str(table), "--cylinders", "4",
+                                    "--displacement", "1600", "--injector-flow", "220",
+                                    "--dead-time", "1.0", "--report", str(tmp_path / "rep"),
+                                    "-o", str(out)])
+    assert res.exit_code == 1 and not out.exists()
+    assert "no region gave an air-path model" in res.output
+    assert "lambda at sensor limit" in res.output  # pinned at 0.503 on this log
+    assert "none" in (tmp_path / "rep" / "report.md").read_text()

@@ -123,6 +123,10 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
         info("  " + _region_line(r))
         for path, why in r.reasons.items():
             info(f"    {path}: {why}")
+    if result.network is None:
+        if report_dir is not None:
+            _write_report(result, report_dir)
+        raise IdentificationError(result.meta["error"])
     ev, be = result.evaluation, result.baseline_evaluation
     ceiling = result.ceiling[0]
     base = f", naive global ARX {be.fit_percent:.1f} %" if be is not None else ""

@@ -145,13 +145,13 @@ def identify_network(
     Returns
     -------
     Identified
+        With ``network`` None (and the message in ``meta["error"]``) when no region gave a
+        model of one of the paths.
 
     Raises
     ------
     DataError
         Logs of different sample times, nothing counted, a bad ``holdout``.
-    IdentificationError
-        No region gave a model of one of the paths.
     """
     settings = settings or RegionSettings()
     logs = list(logs)
@@ -184,7 +184,15 @@ def identify_network(
             ho_logs, [m & (r == h) for m, r in zip(ho, reg_ho, strict=True)], facts,
             settings, lth))
     delta = max(int(round(DELTA_SECONDS / ts)), 0)
-    network = _assemble(fits, delta, lth)
+    try:
+        network = _assemble(fits, delta, lth)
+    except IdentificationError as exc:
+        # no network, but the regions and the reasons are the answer: the caller reports them
+        return Identified(
+            network=None, regions=tuple(fits), grid=grid, grid_source=source,
+            logs=tuple(logs), holdout_logs=tuple(ho_logs), holdout_source=ho_source,
+            evaluation=None, baseline=None, baseline_evaluation=None,
+            ceiling=(math.nan, math.nan, True), facts=facts, meta={"error": str(exc)})
     evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm)
     try:
         baseline = fit_baseline(logs, train, warm=settings.warm,
