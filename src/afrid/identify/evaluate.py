@@ -172,7 +172,7 @@ def fit_baseline(logs: Sequence[DriveLog], masks: Sequence[np.ndarray], *, warm:
                               start=rec.start))
             sel.append(Record(ua=rec.ua, uf=rec.uf, y=rec.y, start=c - w))
     structure, cands = search_two_input(est, sel, ny=(1, 3), nu=(1, 2), d_max=d_max,
-                                        offsets=False)
+                                        offsets=False, sample_time=logs[0].sample_time)
     model = fit_two_input(every, structure, sample_time=logs[0].sample_time, offsets=False,
                           refine=False)
     figures = {"structure": vars(structure),

@@ -30,12 +30,14 @@ from .data import DriveLog, stretches, warm_start
 from .facts import EngineFacts
 from .regions import GridPoint
 from .twoinput import (
+    MAX_TIME_CONSTANT,
     Record,
     TwoInputModel,
     _residuals,
     _scored_y,
     fit_percent,
     fit_two_input,
+    pole_limit,
     search_two_input,
 )
 
@@ -146,8 +148,9 @@ def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
               f"{figures[f'{path}_input_std']:.3g} {unit}, corr(tr, fp) "
               f"{figures['input_correlation']:+.2f}, condition number {joint.cond:.3g}, "
               f"{figures['seconds']:.1f} s")
-    if joint.max_pole(path) >= 1.0:
-        return f"unstable model ({detail}); {_advice(path)}"
+    if joint.max_pole(path) >= pole_limit(figures['sample_time']):
+        return (f"a time constant longer than {MAX_TIME_CONSTANT:g} s, drift rather than "
+                f"dynamics ({detail}); {_advice(path)}")
     if not (math.isfinite(sd) and abs(g) > 0):
         return f"not identifiable ({detail}); {_advice(path)}"
     if np.sign(g) != _SIGNS[path]:
@@ -213,11 +216,12 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
     try:
         structure, candidates = search_two_input(
             est, sel, ny=settings.ny, nu=settings.nu,
-            d_max=max(1, int(round(settings.d_max_seconds / ts))))
+            d_max=max(1, int(round(settings.d_max_seconds / ts))), sample_time=ts)
         joint = fit_two_input(records, structure, sample_time=ts)
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     figures: dict[str, Any] = {
+        "sample_time": ts,
         "seconds": in_stretches, "air_input_std": _within_std(records, "ua"),
         "fuel_input_std": _within_std(records, "uf"),
         "input_correlation": _input_correlation(records),

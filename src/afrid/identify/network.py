@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -177,12 +177,23 @@ def identify_network(
     grid = tuple(grid)
     reg_train = _region_of(logs, grid)
     reg_ho = _region_of(ho_logs, grid)
-    fits = []
-    for h, point in enumerate(grid):
-        fits.append(fit_region(
-            point, logs, [m & (r == h) for m, r in zip(train, reg_train, strict=True)],
-            ho_logs, [m & (r == h) for m, r in zip(ho, reg_ho, strict=True)], facts,
-            settings, lth))
+    def fit(h: int, s: RegionSettings) -> RegionFit:
+        return fit_region(
+            grid[h], logs, [m & (r == h) for m, r in zip(train, reg_train, strict=True)],
+            ho_logs, [m & (r == h) for m, r in zip(ho, reg_ho, strict=True)], facts, s, lth)
+
+    fits = [fit(h, settings) for h in range(len(grid))]
+    # One denominator order for every region: the network blends the parameters (Eq. 9),
+    # and a model of another order, with another A(1), pulls the blended steady state
+    # between regions towards its neighbour (on the virtual car: one third-order model among
+    # first-order ones, A(1) 0.018 against 0.14-0.17, gave 0.187 g/cyl for the engine's
+    # 0.205 at 1,200 1/min). The most common chosen order wins; the others are refitted.
+    orders = [f.joint.structure.ny for f in fits if f.joint is not None]
+    if orders:
+        common = max(set(orders), key=lambda k: (orders.count(k), -k))
+        fixed = replace(settings, ny=(common, common))
+        fits = [fit(h, fixed) if f.joint is not None and f.joint.structure.ny != common else f
+                for h, f in enumerate(fits)]
     delta = max(int(round(DELTA_SECONDS / ts)), 0)
     try:
         network = _assemble(fits, delta, lth)

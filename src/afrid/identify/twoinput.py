@@ -47,14 +47,19 @@ from scipy.signal import lfilter
 from ..arx import COND_LIMIT, DEFAULT_REL_TOL, _r_factor, _scaled_cond, choose_structure
 from ..errors import IdentificationError
 
-__all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "Record", "Structure", "TwoInputModel",
-           "search_two_input", "fit_two_input", "simulate_record", "fit_percent"]
+__all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
+           "Structure", "TwoInputModel", "search_two_input", "fit_two_input", "simulate_record",
+           "fit_percent"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
 HAC_SECONDS = 2.0
 INPUTS = ("air", "fuel")
 #: groups of records left out in turn by :func:`_jackknife`
 JACKKNIFE_GROUPS = 8
+#: slowest admissible time constant [s]: the stretches of a region last seconds, so a slower
+#: mode is drift fitted as dynamics (on the virtual car a model with a pole at 0.99 took
+#: four fifths of the blended steady state away from its neighbours, Eq. 9)
+MAX_TIME_CONSTANT = 2.0
 #: most selection samples a structure search simulates (the choice needs no more; the cost
 #: of the search grows with them: 1 h of log otherwise takes a minute)
 SEARCH_SAMPLES = 3000
@@ -227,6 +232,11 @@ def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
     return 100.0 * (1.0 - float(np.linalg.norm(residual)) / den) if den > 0 else math.nan
 
 
+def pole_limit(sample_time: float) -> float:
+    """Largest admissible pole modulus: a time constant of :data:`MAX_TIME_CONSTANT`."""
+    return math.exp(-sample_time / MAX_TIME_CONSTANT)
+
+
 def _first(records: Sequence[Record], samples: int) -> list[Record]:
     """The records in order until ``samples`` scored samples."""
     out, n = [], 0
@@ -305,6 +315,7 @@ class _Search:
     sel: _Batch
     offsets: bool
     sel_y_ss: float
+    pole_limit: float
 
     def score(self, s: Structure) -> dict[str, Any]:
         theta, cond = _arx_theta(self.r_full, s, self.ny_max, self.nb_max)
@@ -313,18 +324,19 @@ class _Search:
         if ident:
             coef = _split(theta, s)
             pole = float(np.max(np.abs(np.roots(np.r_[1.0, coef[0]]))))
-            if pole < 1.0:
+            if pole < self.pole_limit:
                 e = _residuals(coef, self.sel, self.offsets)
                 ssr = float(e @ e) if np.all(np.isfinite(e)) else math.inf
         return {"ny": s.ny, "nu_air": s.nu_air, "d_air": s.d_air, "nu_fuel": s.nu_fuel,
                 "d_fuel": s.d_fuel, "n_params": s.n_params, "ssr_sim": ssr, "cond": cond,
-                "max_pole": pole, "stable": ident and pole < 1.0, "identifiable": ident}
+                "max_pole": pole, "stable": ident and pole < self.pole_limit,
+                "identifiable": ident}
 
 
 def search_two_input(
     est: Sequence[Record], sel: Sequence[Record], *, ny: tuple[int, int] = (1, 3),
     nu: tuple[int, int] = (1, 2), d_max: int = 6, offsets: bool = True,
-    rel_tol: float = DEFAULT_REL_TOL,
+    rel_tol: float = DEFAULT_REL_TOL, sample_time: float = 0.1,
 ) -> tuple[Structure, pd.DataFrame]:
     """The structure chosen by free-run SSR on ``sel`` (module docstring, stage 1).
 
@@ -349,7 +361,8 @@ def search_two_input(
     sel = _first(sel, SEARCH_SAMPLES)
     y_sel = _scored_y(sel, offsets)
     search = _Search(r_full=_r_factor(m), ny_max=ny[1], nb_max=nb_max, sel=_Batch.of(sel),
-                     offsets=offsets, sel_y_ss=float(y_sel @ y_sel))
+                     offsets=offsets, sel_y_ss=float(y_sel @ y_sel),
+                     pole_limit=pole_limit(sample_time))
     mid_ny, mid_nu = min(max(2, ny[0]), ny[1]), nu[1]
     scored: dict[tuple[int, int], dict[str, Any]] = {}
 
@@ -450,8 +463,9 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
         res = least_squares(fun, x, method="lm", x_scale="jac",
                             max_nfev=200 * (x.size + 1))
         cand = _unpack(res.x, s)
-        stable = all(np.max(np.abs(np.roots(np.r_[1.0, a]))) < 1.0 for a in (cand[0],
-                                                                                cand[2]))
+        limit = pole_limit(sample_time)
+        stable = all(np.max(np.abs(np.roots(np.r_[1.0, a]))) < limit for a in (cand[0],
+                                                                                  cand[2]))
         e_arx = fun(x)
         if stable and np.all(np.isfinite(res.fun)) and res.fun @ res.fun <= e_arx @ e_arx:
             coef, x, method = cand, res.x, "oe"
