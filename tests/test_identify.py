@@ -171,10 +171,9 @@ def test_relative_gains_of_both_paths_are_recovered(identified):
     """Each point has 120 s with throttle steps and a +-3 % fuel PRBS.
 
     Measured (seed 0): at R2-R4 both gains within 10 % of the engine's (air -4.7, -6.0,
-    -4.4 %; fuel -2.1, -8.7, +1.1 %); at R1, the lowest throttle of the lowest speed, where
-    the true network extrapolates its edge model below the centre, the air gain's interval
-    is too wide (refused) and the fuel gain 36 % low: the bias of a local linear model
-    where the engine is not locally linear, which the intervals do not cover.
+    -4.4 %; fuel -2.1, -8.7, +1.6 %); at R1, the lowest throttle of the lowest speed, where
+    the true network extrapolates its edge model below the centre, both estimates are
+    about 40 % low with 95 % half widths of 43 and 36 % of themselves: both refused.
     """
     for fit in identified.regions[1:]:
         truth = true_relative_gains(fit.steady["ne_e"], fit.steady["tr_e"], fit.steady["fp_e"])
