@@ -187,13 +187,20 @@ def identify_network(
     # and a model of another order, with another A(1), pulls the blended steady state
     # between regions towards its neighbour (on the virtual car: one third-order model among
     # first-order ones, A(1) 0.018 against 0.14-0.17, gave 0.187 g/cyl for the engine's
-    # 0.205 at 1,200 1/min). The most common chosen order wins; the others are refitted.
+    # 0.205 at 1,200 1/min). The most common chosen order wins; the others are refitted,
+    # unless the refit loses a model the region had (a model of another order is better
+    # than none: the network would extrapolate there from its neighbours).
     orders = [f.joint.structure.ny for f in fits if f.joint is not None]
     if orders:
         common = max(set(orders), key=lambda k: (orders.count(k), -k))
         fixed = replace(settings, ny=(common, common))
-        fits = [fit(h, fixed) if f.joint is not None and f.joint.structure.ny != common else f
-                for h, f in enumerate(fits)]
+        for h, f in enumerate(fits):
+            if f.joint is None or f.joint.structure.ny == common:
+                continue
+            refit = fit(h, fixed)
+            if all(refit.models.get(p) is not None or f.models.get(p) is None
+                   for p in ("air", "fuel")):
+                fits[h] = refit
     delta = max(int(round(DELTA_SECONDS / ts)), 0)
     try:
         network = _assemble(fits, delta, lth)
