@@ -4,20 +4,21 @@ from __future__ import annotations
 
 import click
 
-from ._common import handle_errors, info, output_option, refuse_terminal_stdout
+from ._common import Number, check_outputs, examples, handle_errors, info, output_option
 
-_EXAMPLES = """\b
-Examples:
-  afrid synth --drive --fuel-trim-prbs 3 --seed 1 --format parquet -o drive1.parquet
-  afrid synth --drive --fuel-trim-prbs 3 --seed 2 --format parquet -o drive2.parquet
-  afrid identify drive1.parquet --validate drive2.parquet --cylinders 6 \\
-      --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\
-      --report report/ -o net.parquet
-  afrid identify drive1.parquet --grid ne=1000:tr=3.9,4.6,5.5 --grid ne=1500:tr=5.7,6.3,7.2 \\
-      --grid ne=2000:tr=7.1,7.8,9 --cylinders 6 \\
-      --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet
-  afrid inspect net.parquet
-"""
+_EXAMPLES = examples(
+    "afrid synth --drive --fuel-trim-prbs 3 --seed 1 -o drive1.mlg",
+    "afrid synth --drive --fuel-trim-prbs 3 --seed 2 -o drive2.mlg",
+    "afrid import drive1.mlg --keep MAP,Gego,DFCO,CLT --rate 15 -o drive1.parquet",
+    "afrid import drive2.mlg --keep MAP,Gego,DFCO,CLT --rate 15 -o drive2.parquet",
+    "afrid identify drive1.parquet --validate drive2.parquet --cylinders 6 \\",
+    "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\",
+    "    --report report -o net.parquet",
+    "afrid identify drive1.parquet --grid ne=1000:tr=3.9,4.6,5.5 \\",
+    "    --grid ne=1500:tr=5.7,6.3,7.2 --grid ne=2000:tr=7.1,7.8,9 --cylinders 6 \\",
+    "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet",
+    "afrid inspect --model net.parquet",
+)
 
 
 def _region_line(r) -> str:
@@ -39,52 +40,61 @@ def _write_report(result, directory: str) -> None:
 
     import numpy as np
 
+    from ..files import write_bytes
     from ..identify.report import markdown_report
+    from ..plots import save_figure
     from ..plots_identify import plot_holdout, plot_occupancy
+    from ._common import plot_target
 
-    out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
     names = []
     ev, be = result.evaluation, result.baseline_evaluation
     if ev is not None and ev.series:
-        plot_holdout(ev.series, be.series if be is not None else None, out / "holdout.png",
-                     fit=ev.fit_percent, baseline_fit=be.fit_percent if be else None)
+        save_figure(plot_holdout(ev.series, be.series if be is not None else None,
+                                 fit=ev.fit_percent,
+                                 baseline_fit=be.fit_percent if be else None),
+                    plot_target(directory, "holdout.png"))
         names.append("holdout.png")
     ne = np.concatenate([log.column("ne")[log.keep] for log in result.logs])
     tr = np.concatenate([log.column("tr")[log.keep] for log in result.logs])
     modelled = [r.point.op for r in result.regions if any(r.models.values())]
-    plot_occupancy(ne, tr, result.grid, modelled, out / "occupancy.png")
+    save_figure(plot_occupancy(ne, tr, result.grid, modelled),
+                plot_target(directory, "occupancy.png"))
     names.append("occupancy.png")
-    (out / "report.md").write_text(markdown_report(result, names))
-    info(f"report -> {out / 'report.md'}")
+    out = Path(plot_target(directory, "report.md"))
+    write_bytes(markdown_report(result, names).encode(), out)
+    info(f"report -> {out}")
 
 
 @click.command("identify", epilog=_EXAMPLES)
 @click.argument("log_paths", metavar="LOG...", nargs=-1, required=True)
-@output_option()
+@output_option("Output network file ('-': stdout, refused on a terminal).")
 @click.option("--grid", "grids", multiple=True, metavar="SPEC",
               help="Regions: ne=N1,N2,... and tr=T1,T2,... (every throttle at every speed), or "
-                   "ne=SPEED:tr=T1,T2 per speed (repeatable). Default: from the log's "
-                   "occupancy.")
-@click.option("--cylinders", type=int, default=None, help="Cylinder count (required).")
-@click.option("--displacement", type=float, default=None, metavar="CC",
+                   "ne=SPEED:tr=T1,T2 per speed (repeatable); without it, the speeds and "
+                   "throttles where the log dwells.")
+@click.option("--cylinders", type=click.IntRange(min=1), default=None,
+              help="Cylinder count (required).")
+@click.option("--displacement", type=Number(0.0, min_open=True), default=None, metavar="CC",
               help="Swept volume [cm^3] (required).")
-@click.option("--injector-flow", type=float, default=None, metavar="CC_MIN",
-              help="Injector flow [cm^3/min] (required).")
-@click.option("--dead-time", type=float, default=None, metavar="MS",
+@click.option("--injector-flow", type=Number(0.0, min_open=True), default=None,
+              metavar="CC_MIN", help="Injector flow [cm^3/min] (required).")
+@click.option("--dead-time", type=Number(0.0), default=None, metavar="MS",
               help="Injector dead time [ms] (required).")
-@click.option("--fuel-density", type=float, default=0.745, show_default=True,
-              metavar="G_CC", help="Fuel density [g/cm^3].")
-@click.option("--holdout", type=float, default=0.3, show_default=True, metavar="FRACTION",
+@click.option("--fuel-density", type=Number(0.0, min_open=True), default=0.745,
+              show_default=True, metavar="G_CC", help="Fuel density [g/cm^3].")
+@click.option("--holdout", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
+              default=0.3, show_default=True, metavar="FRACTION",
               help="Held-out share at the end of each log (ignored with --validate).")
 @click.option("--validate", "validate_paths", multiple=True, metavar="LOG",
               help="Held-out log(s) instead of the end of each LOG (repeatable).")
-@click.option("--min-seconds", type=float, default=20.0, show_default=True,
-              help="Least data in a region for a model [s].")
-@click.option("--max-uncertainty", type=float, default=25.0, show_default=True, metavar="PCT",
+@click.option("--min-seconds", type=Number(0.0, min_open=True), default=20.0,
+              show_default=True, help="Least data in a region for a model [s].")
+@click.option("--max-uncertainty", type=Number(0.0, min_open=True), default=25.0,
+              show_default=True, metavar="PCT",
               help="Largest half width of a static gain's 95 %% interval, %% of the gain.")
 @click.option("--report", "report_dir", default=None, metavar="DIR",
-              help="Write report.md and its figures to DIR.")
+              help="Write report.md and its figures (holdout.png, occupancy.png) into DIR "
+                   "(created if missing).")
 @click.option("--force", is_flag=True,
               help="Write the network even when its held-out fit is below 0 %%.")
 @handle_errors
@@ -99,9 +109,9 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
     global ARX on held-out data. A path without enough information in a region gets no
     model, and the reason. Writes a network file for simulate, inspect, validate, scenario.
     """
-    refuse_terminal_stdout(output)
+    check_outputs({"-o": output}, inputs=(*log_paths, *validate_paths), plot_dir=report_dir)
     from ..errors import IdentificationError
-    from ..files import read_table
+    from ..files import display_name, read_table
     from ..identify import RegionSettings, drive_logs, identify_network, parse_grid, require_facts
     from ..modelfiles import write_network
 
@@ -141,4 +151,4 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
         )
     write_network(result.network, output, sources=list(log_paths), offsets="global",
                   extrapolate="edges")
-    info(f"network -> {output}")
+    info(f"network -> {display_name(output, output=True)}")
