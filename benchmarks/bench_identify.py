@@ -4,8 +4,8 @@ logs, speed. Prints the figures; run `python benchmarks/bench_identify.py [--qui
 The virtual car (afrid.car, `afrid synth --drive`) drives the shipped 12-minute cycle; each
 drive is logged as a Speeduino .mlg (the logger's stale first record switched off, as when
 the figures in docs/drive-logs.md were measured), imported with `afrid import --rate 15`,
-identified on one seed and validated on another. Baselines on the same data: the naive global two-input
-ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS, degree 2, the
+identified on one seed and validated on another. Baselines on the same data: the naive
+global two-input ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS, degree 2, the
 `bench` extra) on the same inputs (PW and MAP), both free-run on the same held-out stretches.
 """
 
