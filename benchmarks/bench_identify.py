@@ -5,13 +5,13 @@ The virtual car (afrid.car, `afrid synth --drive`) drives the shipped 12-minute 
 drive is logged as a Speeduino .mlg (the logger's stale first record switched off, as when
 the figures in docs/drive-logs.md were measured), imported with `afrid import --rate 15`,
 identified on one seed and validated on another. Baselines on the same data: the naive
-global two-input ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS, degree 2, the
-`bench` extra) on the same inputs (PW and MAP), both free-run on the same held-out stretches.
+global two-input ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS,
+degree 2, the `bench` extra) on the same inputs (PW and MAP), both free-run on the same
+held-out stretches. `--speed`: the real log and the 1-hour speed test only.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import subprocess
@@ -219,7 +219,6 @@ def main() -> None:
             car_targets(tmp, [1] if quick else [1, 2, 3])
         real_log(tmp)
         speed(tmp)
-    json.dumps({})
 
 
 if __name__ == "__main__":
