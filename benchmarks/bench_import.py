@@ -1,25 +1,28 @@
 """Speed and memory of ``afrid import`` (issue 10 targets), medians of several runs.
 
-Prints, each on its own line:
+Every row runs in a fresh interpreter and prints its median wall time, the median CPU time
+(that process and its children, every thread) and its peak resident memory (VmHWM; also
+after the imports, so what the work itself costs is seen):
 
 1. ``long.mlg`` (the real 4 MB Speeduino drive log): decode, full import in process, and
-   ``afrid import`` in a fresh interpreter.
+   ``afrid import`` as a command (start-up included).
 2. A 15 Hz Speeduino log of 15,000 records x 75 channels (about 2.5 MB, built from the
    vendored ``v2.mlg``'s header and records, re-timed at 66 ms): decode and full import in
-   process. Target: within 0.3 s.
-3. A big ``.mlg`` (default 1 GB, 1,100 channels, built here in chunks): peak memory (the
-   process's maximum resident set, in a fresh interpreter) of an import with ``--keep`` of
-   3 channels (target: at most 100 MB above the kept columns' size), and of ``--keep all``
-   on a smaller file (``--all-mb``; target: at most 1.5x the file's size).
-4. A 1-hour, 1 kHz, 10-channel ``.mf4`` (built with asammdf): import in process. Target:
-   within 5 s.
+   process, ``--keep`` 3 channels and ``--keep all``. Target: within 0.3 s.
+3. A 1-hour, 1 kHz, 10-channel ``.mf4`` (built with asammdf): import in process, the 5
+   mapped columns and ``--keep all``. Target: within 5 s.
+4. A big ``.mlg`` (default 1 GB, 1,100 channels, built here in chunks): one import with
+   ``--keep`` of 3 channels (target: peak memory at most 100 MB above the kept columns'
+   size) and one with ``--keep all`` (target: at most 1.5x the file's size), each once.
 
-    python benchmarks/bench_import.py [--repeat 5] [--big-mb 1024] [--all-mb 64] [--quick]
+    python benchmarks/bench_import.py [--repeat 5] [--big-mb 1024] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import struct
 import subprocess
@@ -33,6 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 LONG = ROOT / "tests" / "data" / "mlg" / "long.mlg"
 V2 = ROOT / "tests" / "data" / "mlg" / "v2.mlg"
+MDF_MAPPING = {"ne": "nmot_w", "tr": "wdkba", "fp": "ti", "lambda": "lamsoni_w",
+               "maf": "mshfm_w"}
 
 
 class Timing(float):
@@ -72,30 +77,89 @@ def _median(fn, repeat: int) -> Timing:
     return Timing(statistics.median(walls), statistics.median(cpus))
 
 
-def _full(path: Path, out: Path, keep: str) -> None:
+def _hwm() -> int:
+    """This process's peak resident set [bytes] (VmHWM: ru_maxrss would carry the parent's
+    peak across exec)."""
+    with open("/proc/self/status") as f:
+        line = next(x for x in f if x.startswith("VmHWM"))
+    return int(line.split()[1]) * 1024
+
+
+def _child(task: str, path: str, keep: str, out: str, repeat: int) -> None:
+    """Run one row's work ``repeat`` times in this (fresh) process; print JSON figures."""
     import warnings
 
-    from afrid.files import write_table
-    from afrid.logs import read_log, to_signals
+    import pyarrow.parquet  # noqa: F401  (imported before the baseline, as the command does)
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        table = to_signals([read_log(path)], keep=keep)
-    write_table(table.frame, out, kind="signals", meta=table.meta)
+    from afrid.files import write_batches
+    from afrid.logs import read_log, read_mlg, to_signals
+
+    if task == "mdf":
+        import asammdf  # noqa: F401
+    base = _hwm()
+    mapping = MDF_MAPPING if task == "mdf" else None
+    table = None
+
+    def decode() -> None:
+        read_mlg(path).load(["RPM", "TPS", "PW", "Lambda"])
+
+    def full() -> None:
+        nonlocal table
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table = to_signals([read_log(path)], keep=keep.split(";") if keep else (),
+                               mapping=mapping)
+        write_batches(table.batches(), out, kind="signals", meta=table.meta)
+
+    timing = _median(decode if task == "decode" else full, repeat)
+    figures = {"wall": float(timing), "cpu": timing.cpu, "base": base, "peak": _hwm()}
+    if table is not None:
+        figures.update(rows=len(table), table=table.nbytes)
+    print(json.dumps(figures))
+
+
+def _fresh(task: str, path: Path, keep: str = "", out: Path | None = None,
+           repeat: int = 1) -> dict:
+    done = subprocess.run(
+        [sys.executable, __file__, "--child", task, str(path), keep, str(out or ""),
+         str(repeat)], check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+_CLI = ("import atexit, sys\n"
+        "atexit.register(lambda: print(open('/proc/self/status').read().split('VmHWM:')[1]"
+        ".split()[0], file=sys.stderr))\n"
+        "from afrid.cli import main\n"
+        "main()\n")
+
+
+def _cli(args: list[str], repeat: int) -> dict:
+    """``afrid import ARGS`` in a fresh interpreter, ``repeat`` times: medians and peak."""
+    peaks = []
+
+    def once() -> None:
+        done = subprocess.run([sys.executable, "-c", _CLI, "import", *args], check=True,
+                              capture_output=True, text=True)
+        peaks.append(int(done.stderr.split()[-1]) * 1024)
+
+    timing = _median(once, repeat)
+    return {"wall": float(timing), "cpu": timing.cpu, "peak": max(peaks)}
+
+
+def _row(fig: dict) -> str:
+    """``W ms (CPU C ms), peak RSS P MB`` of one figure."""
+    return (f"{fig['wall'] * 1e3:.1f} ms (CPU {fig['cpu'] * 1e3:.1f} ms), peak RSS "
+            f"{fig['peak'] / 1e6:.0f} MB")
 
 
 def bench_long(repeat: int, tmp: Path) -> None:
-    from afrid.logs import read_mlg
-
     out = tmp / "long.parquet"
-    decode = _median(lambda: read_mlg(LONG).load(["RPM", "TPS", "PW", "Lambda"]), repeat)
-    whole = _median(lambda: _full(LONG, out, "MAP,Gego,CLT"), repeat)
-    cmd = [sys.executable, "-c", "from afrid.cli import main; main()", "import", str(LONG),
-           "--keep", "MAP,Gego,CLT", "-o", str(out)]
-    cli = _median(lambda: subprocess.run(cmd, check=True, capture_output=True), repeat)
+    decode = _fresh("decode", LONG, repeat=repeat)
+    whole = _fresh("import", LONG, "MAP,Gego,CLT", out, repeat)
+    cli = _cli([str(LONG), "--keep", "MAP,Gego,CLT", "-o", str(out)], repeat)
     print(f"long.mlg ({LONG.stat().st_size / 1e6:.2f} MB, 27616 records, 67 channels): "
-          f"decode {decode.ms()}, full import {whole.ms()}, afrid import (fresh process) "
-          f"{cli.ms()}")
+          f"decode {_row(decode)}; full import {_row(whole)}; afrid import (fresh process) "
+          f"{_row(cli)}")
 
 
 def build_speeduino_15k(path: Path, n: int = 15_000, step: float = 0.066) -> None:
@@ -113,17 +177,16 @@ def build_speeduino_15k(path: Path, n: int = 15_000, step: float = 0.066) -> Non
 
 
 def bench_15k(repeat: int, tmp: Path) -> None:
-    from afrid.logs import read_mlg
-
     path = tmp / "speeduino-15k.mlg"
     build_speeduino_15k(path)
     out = tmp / "15k.parquet"
-    decode = _median(lambda: read_mlg(path).load(["RPM", "TPS", "PW", "Lambda"]), repeat)
-    whole = _median(lambda: _full(path, out, "MAP,CLT,IAT"), repeat)
-    every = _median(lambda: _full(path, out, "all"), repeat)
-    print(f"15k x 75 .mlg ({path.stat().st_size / 1e6:.2f} MB, 15 Hz): decode "
-          f"{decode.ms()}, full import (--keep 3) {whole.ms()}, (--keep all) {every.ms()}; "
-          f"target 300 ms: {'met' if max(whole, every) <= 0.3 else 'MISSED'}")
+    decode = _fresh("decode", path, repeat=repeat)
+    three = _fresh("import", path, "MAP,CLT,IAT", out, repeat)
+    every = _fresh("import", path, "all", out, repeat)
+    met = max(three["wall"], every["wall"]) <= 0.3
+    print(f"15k x 75 .mlg ({path.stat().st_size / 1e6:.2f} MB, 15 Hz): decode {_row(decode)}; "
+          f"full import --keep 3 {_row(three)}; --keep all {_row(every)} (table "
+          f"{every['table'] / 1e6:.1f} MB); target 300 ms: {'met' if met else 'MISSED'}")
 
 
 def build_big_mlg(path: Path, size_mb: float, n_fields: int = 1100) -> tuple[int, int]:
@@ -171,57 +234,30 @@ def build_big_mlg(path: Path, size_mb: float, n_fields: int = 1100) -> tuple[int
     return n, n_fields
 
 
-# VmHWM (the peak resident set of this process image; ru_maxrss would carry the parent's
-# peak across exec), read after the imports and at the end
-_PEAK = """
-import sys, warnings
-def hwm():
-    line = next(x for x in open("/proc/self/status") if x.startswith("VmHWM"))
-    return int(line.split()[1]) * 1024
-from afrid.logs import read_log, to_signals
-from afrid.files import write_table
-import afrid.logs.mlg, pyarrow.parquet
-base = hwm()
-warnings.simplefilter("ignore")
-table = to_signals([read_log(sys.argv[1])], keep=sys.argv[2])
-write_table(table.frame, sys.argv[3], kind="signals", meta=table.meta)
-kept = sum(table.frame[c].nbytes for c in table.frame.columns)
-print(base, hwm(), kept, len(table.frame))
-"""
-
-
-def _peak(path: Path, keep: str, out: Path) -> tuple[float, float, float, int, float]:
-    t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", _PEAK, str(path), keep, str(out)],
-                          check=True, capture_output=True, text=True)
-    seconds = time.perf_counter() - t0  # one run: the memory is the figure here
-    base, peak, kept, rows = (float(x) for x in done.stdout.split())
-    return base, peak, kept, int(rows), seconds
-
-
-def bench_big(big_mb: float, all_mb: float, tmp: Path) -> None:
+def bench_big(big_mb: float, tmp: Path) -> None:
     path = tmp / "big.mlg"
     t0 = time.perf_counter()
     n, fields = build_big_mlg(path, big_mb)
     built = time.perf_counter() - t0
     size = path.stat().st_size
-    base, peak, kept, rows, seconds = _peak(path, "ch0001,ch0500,ch1000", tmp / "big.parquet")
-    above = (peak - base - kept) / 1e6
+    few = _fresh("import", path, "ch0001,ch0500,ch1000", tmp / "big.parquet")
+    above = (few["peak"] - few["base"] - few["table"]) / 1e6
     print(f"big .mlg ({size / 1e6:.0f} MB, {n} records x {fields} channels, built in "
-          f"{built:.0f} s), --keep 3 channels: {seconds:.1f} s, peak RSS {peak / 1e6:.0f} MB "
-          f"(after imports {base / 1e6:.0f} MB; table {kept / 1e6:.0f} MB, {rows} rows): "
-          f"{above:.0f} MB above the table; target 100 MB: "
-          f"{'met' if above <= 100 else 'MISSED'}")
+          f"{built:.0f} s), --keep 3 channels, one run: {few['wall']:.1f} s (CPU "
+          f"{few['cpu']:.1f} s), peak RSS {few['peak'] / 1e6:.0f} MB (after the imports "
+          f"{few['base'] / 1e6:.0f} MB; table {few['table'] / 1e6:.0f} MB, {few['rows']} rows): "
+          f"{above:.0f} MB above the table; target 100 MB: {'met' if above <= 100 else 'MISSED'}")
+    (tmp / "big.parquet").unlink()
+    every = _fresh("import", path, "all", tmp / "all.parquet")
+    ratio = (every["peak"] - every["base"]) / size
+    written = (tmp / "all.parquet").stat().st_size
+    print(f"--keep all on the same {size / 1e6:.0f} MB .mlg, one run: {every['wall']:.1f} s "
+          f"(CPU {every['cpu']:.1f} s), peak RSS {every['peak'] / 1e6:.0f} MB (after the imports "
+          f"{every['base'] / 1e6:.0f} MB; table {every['table'] / 1e6:.0f} MB, written as "
+          f"{written / 1e6:.0f} MB of Parquet): {ratio:.2f}x the file above the imports; "
+          f"target 1.5x: {'met' if ratio <= 1.5 else 'MISSED'}")
     path.unlink()
-    small = tmp / "all.mlg"
-    n, fields = build_big_mlg(small, all_mb)
-    size = small.stat().st_size
-    base, peak, kept, rows, seconds = _peak(small, "all", tmp / "all.parquet")
-    ratio = (peak - base) / size
-    print(f"--keep all on a {size / 1e6:.0f} MB .mlg ({n} records x {fields} channels): "
-          f"{seconds:.1f} s, peak RSS {peak / 1e6:.0f} MB (after imports {base / 1e6:.0f} MB, "
-          f"table {kept / 1e6:.0f} MB): {ratio:.2f}x the file above the imports; target "
-          f"1.5x: {'met' if ratio <= 1.5 else 'MISSED'}")
+    (tmp / "all.parquet").unlink()
 
 
 def bench_mdf(repeat: int, tmp: Path, seconds: float = 3600.0) -> None:
@@ -238,48 +274,42 @@ def bench_mdf(repeat: int, tmp: Path, seconds: float = 3600.0) -> None:
     mdf.save(path, overwrite=True)
     del mdf
     out = tmp / "mdf.parquet"
-    mapping = {"ne": "nmot_w", "tr": "wdkba", "fp": "ti", "lambda": "lamsoni_w",
-               "maf": "mshfm_w"}
-
-    def run(keep) -> None:
-        import warnings
-
-        from afrid.files import write_table
-        from afrid.logs import read_log, to_signals
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            table = to_signals([read_log(path)], mapping=mapping, keep=keep)
-        write_table(table.frame, out, kind="signals", meta=table.meta)
-
-    every = _median(lambda: run("all"), repeat)
-    mapped = _median(lambda: run(()), repeat)
+    every = _fresh("mdf", path, "all", out, repeat)
+    mapped = _fresh("mdf", path, "", out, repeat)
+    met = max(every["wall"], mapped["wall"]) <= 5.0
     print(f"{seconds / 3600:g} h x 1 kHz x 10 channels .mf4 ({path.stat().st_size / 1e6:.0f} "
-          f"MB): import (read, map, resample, Parquet) --keep all {every.s()}, the 5 mapped "
-          f"columns only {mapped.s()}; target 5 s: "
-          f"{'met' if max(every, mapped) <= 5.0 else 'MISSED'}")
+          f"MB): import (read, map, resample, Parquet) --keep all {_row(every)}; the 5 mapped "
+          f"columns only {_row(mapped)}; target 5 s: {'met' if met else 'MISSED'}")
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        task, path, keep, out, repeat = sys.argv[2:7]
+        _child(task, path, keep, out, int(repeat))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--big-mb", type=float, default=1024.0)
-    parser.add_argument("--all-mb", type=float, default=64.0)
     parser.add_argument("--quick", action="store_true",
                         help="small sizes (a 64 MB big log, a 6-minute MDF), for a smoke run")
+    parser.add_argument("--only", choices=("long", "15k", "mdf", "big"), action="append",
+                        help="run only these rows (repeatable)")
     args = parser.parse_args()
     if args.quick:
-        args.big_mb, args.all_mb, args.repeat = 64.0, 16.0, 3
-    import os
-
-    print(f"(medians of {args.repeat} runs; load average {os.getloadavg()[0]:.1f} on "
-          f"{os.cpu_count()} cores)")
+        args.big_mb, args.repeat = 64.0, 3
+    rows = set(args.only or ("long", "15k", "mdf", "big"))
+    print(f"(medians of {args.repeat} runs, each row in a fresh process; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        bench_long(args.repeat, tmp)
-        bench_15k(args.repeat, tmp)
-        bench_mdf(min(args.repeat, 3), tmp, 360.0 if args.quick else 3600.0)
-        bench_big(args.big_mb, args.all_mb, tmp)
+        if "long" in rows:
+            bench_long(args.repeat, tmp)
+        if "15k" in rows:
+            bench_15k(args.repeat, tmp)
+        if "mdf" in rows:
+            bench_mdf(args.repeat, tmp, 360.0 if args.quick else 3600.0)
+        if "big" in rows:
+            bench_big(args.big_mb, tmp)
 
 
 if __name__ == "__main__":

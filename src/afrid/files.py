@@ -17,6 +17,7 @@ destroys a good one (see :func:`write_bytes` for pipes, devices, symlinks and mo
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -45,6 +46,7 @@ __all__ = [
     "write_table",
     "write_text",
     "write_bytes",
+    "write_batches",
     "check_output",
     "remove_pending",
     "require_columns",
@@ -448,19 +450,66 @@ def write_table(
     OutputError
         The output cannot be written (see :func:`check_output`).
     """
+    arrow = _with_meta(frame, path, kind, meta)
+    buf = io.BytesIO()
+    pq.write_table(arrow, buf, **_encoding_options(arrow))
+    write_bytes(buf.getvalue(), path)
+
+
+def _with_meta(frame: pd.DataFrame | pa.Table, path: str | os.PathLike, kind: str,
+               meta: Mapping[str, Any] | None) -> pa.Table:
+    """``frame`` in Arrow form with the ``afrid`` metadata; the kind and the output checked."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     check_output(path)
     full = {**dict(meta or {}), "kind": kind, "version": SCHEMA_VERSION}
     try:
-        arrow = _to_arrow(frame, full)
+        return _to_arrow(frame, full)
     except (ValueError, TypeError, pa.ArrowException) as exc:
         raise SchemaError(
             f"{display_name(path, output=True)}: cannot be written ({one_line(exc)})"
         ) from exc
-    buf = io.BytesIO()
-    pq.write_table(arrow, buf, **_encoding_options(arrow))
-    write_bytes(buf.getvalue(), path)
+
+
+def write_batches(
+    batches: Iterable[pa.RecordBatch],
+    path: str | os.PathLike,
+    *,
+    kind: str,
+    meta: Mapping[str, Any] | None = None,
+) -> None:
+    """Write record batches as one Parquet file, a row group each, with ``afrid`` metadata.
+
+    The streaming sibling of :func:`write_table` (same metadata, encoding and output rules):
+    a regular file is written batch by batch into its temporary file, so a table larger
+    than memory can be written; stdout, a pipe or a device get the whole file at once.
+
+    Raises
+    ------
+    SchemaError
+        The metadata holds NaN or a value JSON cannot hold.
+    OutputError
+        The output cannot be written (see :func:`check_output`).
+    """
+    check_output(path)
+    batches = iter(batches)
+    first = next(batches)
+    head = _with_meta(pa.Table.from_batches([first]), path, kind, meta)
+
+    def write(sink) -> None:
+        with pq.ParquetWriter(sink, head.schema, **_encoding_options(head)) as writer:
+            writer.write_batch(first)
+            for batch in batches:
+                writer.write_batch(batch)
+
+    st = _stat(str(path)) if str(path) != "-" else None
+    if str(path) == "-" or (st is not None and _is_stream(st)):
+        buf = io.BytesIO()
+        write(buf)
+        write_bytes(buf.getbuffer(), path)
+        return
+    with _atomic(str(path)) as fh:
+        write(fh)
 
 
 def write_text(text: str, path: str | os.PathLike) -> None:
@@ -575,6 +624,15 @@ def write_bytes(data: bytes, path: str | os.PathLike) -> None:
             raise OutputError(f"{name}: cannot be written ({one_line(exc.strerror or exc)})"
                               ) from None
         return
+    with _atomic(name) as fh:
+        fh.write(data)
+
+
+@contextlib.contextmanager
+def _atomic(name: str):
+    """A binary file to write the content of regular file ``name`` into: a temporary file
+    beside it, renamed into place when the block ends without error, else removed."""
+    st = _stat(name)
     target = os.path.realpath(name)
     mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask()
     folder, base = os.path.split(target)
@@ -586,7 +644,7 @@ def write_bytes(data: bytes, path: str | os.PathLike) -> None:
     _PENDING.add(tmp)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            yield fh
             os.fchmod(fh.fileno(), mode)
         os.replace(tmp, target)
     except OSError as exc:

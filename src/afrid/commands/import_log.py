@@ -16,7 +16,7 @@ _EXAMPLE = examples(
 
 
 def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
-    from ..files import display_name, write_table
+    from ..files import display_name, write_batches
     from ..logs import parse_mapping, read_log, to_signals
 
     try:
@@ -53,8 +53,9 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
             )
         )
     rate_text = f"rate {meta['rate']:.6g} Hz" if meta["rate"] else "no rate (too few records)"
-    info(f"{rate_text}, {len(table.frame)} rows -> {display_name(output, output=True)}")
-    write_table(table.frame, output, kind="signals", meta=meta)
+    info(f"{rate_text}, {len(table)} rows -> {display_name(output, output=True)}")
+    # row group by row group: a --keep all of a 1 GB log never holds the whole table
+    write_batches(table.batches(), output, kind="signals", meta=meta)
 
 
 @click.command("import", epilog=_EXAMPLE)

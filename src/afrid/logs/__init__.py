@@ -26,12 +26,14 @@ from .channels import CANDIDATES, OFF_SEGMENT, parse_mapping, resolve_mapping, t
 from .mdf import MDF_MAGICS, read_mdf
 from .mlg import MAGIC, read_mlg
 from .msl import read_text_log
+from .table import SignalTable
 
 __all__ = [
     "Channel",
     "Marker",
     "Mend",
     "RawLog",
+    "SignalTable",
     "read_log",
     "read_mdf",
     "read_mlg",

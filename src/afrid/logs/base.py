@@ -77,6 +77,18 @@ class Channel:
             self.display_style != "Float" or self.units.lower() == "bits"
         )
 
+    @property
+    def is_exact(self) -> bool:
+        """True when the physical value is the stored one (scale 1, transform 0)."""
+        return self.scale == 1.0 and self.transform == 0.0
+
+    def physical(self, raw: np.ndarray) -> np.ndarray:
+        """Physical values of stored ``raw`` as float64: ``(raw + transform) * scale``."""
+        values = np.asarray(raw, dtype=np.float64)
+        if self.is_exact:
+            return values
+        return (values + self.transform) * self.scale
+
     def as_dict(self) -> dict[str, Any]:
         """The descriptor as plain JSON-ready values."""
         out: dict[str, Any] = {
@@ -139,15 +151,37 @@ class LazyColumns(Mapping):
         The number of records (every column has this length).
     decode
         ``decode(names) -> {name: array}``, called with the names not decoded yet.
+    decode_span
+        ``decode_span(names, start, stop) -> {name: array}``: the records ``start:stop``
+        only, not kept (:meth:`span`); without it a span decodes the whole channels.
     """
 
     def __init__(self, names: Iterable[str], n_rows: int,
-                 decode: Callable[[list[str]], dict[str, np.ndarray]]) -> None:
+                 decode: Callable[[list[str]], dict[str, np.ndarray]],
+                 decode_span: Callable[[list[str], int, int], dict[str, np.ndarray]]
+                 | None = None) -> None:
         self._names = list(names)
         self._known = set(self._names)
         self.n_rows = int(n_rows)
         self._decode = decode
+        self._decode_span = decode_span
         self._cache: dict[str, np.ndarray] = {}
+
+    @property
+    def spans_lazily(self) -> bool:
+        return self._decode_span is not None
+
+    def span(self, names: Iterable[str], start: int, stop: int) -> dict[str, np.ndarray]:
+        """The stored values of records ``start:stop``; channels not decoded yet are decoded
+        for that span only and not kept, so a pass over every channel of a 1 GB log in spans
+        holds one span at a time."""
+        names = list(dict.fromkeys(names))
+        todo = [n for n in names if n not in self._cache]
+        if todo and self._decode_span is None:
+            self.load(todo)
+            todo = []
+        out = self._decode_span(todo, start, stop) if todo else {}
+        return {n: out[n] if n in out else self._cache[n][start:stop] for n in names}
 
     def where(self, record: int) -> str:
         """``line L`` (text logs) or ``record K``, for messages."""
@@ -283,11 +317,18 @@ class RawLog:
 
     def physical(self, name: str) -> np.ndarray:
         """Physical values of ``name`` as float64: ``(raw + transform) * scale``."""
-        c = self.channel(name)
-        values = np.asarray(self.raw[name], dtype=np.float64)
-        if c.transform == 0.0 and c.scale == 1.0:
-            return values
-        return (values + c.transform) * c.scale
+        return self.channel(name).physical(self.raw[name])
+
+    @property
+    def spans_lazily(self) -> bool:
+        """True when :meth:`span` decodes a span without the whole channel (MLG)."""
+        return isinstance(self.raw, LazyColumns) and self.raw.spans_lazily
+
+    def span(self, names: Iterable[str], start: int, stop: int) -> dict[str, np.ndarray]:
+        """Stored values of records ``start:stop`` (:meth:`LazyColumns.span`)."""
+        if isinstance(self.raw, LazyColumns):
+            return self.raw.span(names, start, stop)
+        return {n: np.asarray(self.raw[n])[start:stop] for n in dict.fromkeys(names)}
 
 
 def read_log_bytes(path: str | os.PathLike, name: str | None = None) -> tuple[bytes, str]:

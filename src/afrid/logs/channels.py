@@ -25,13 +25,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from ..errors import DataError, LogFormatError
-from ..files import Table
 from ..validators import non_negative, positive
 from .base import RawLog
 from .mend import Axis, mend_time, warn_mends
+from .table import Grid, Kept, LogColumns, SignalTable, kept_dtype
 
 __all__ = [
     "OFF_SEGMENT",
@@ -103,21 +102,6 @@ class _Selection:
     columns: dict[str, str]
     kept: list[str]
     afr_stoich: float | None
-
-
-@dataclass(frozen=True, kw_only=True)
-class _Grid:
-    """The uniform grid over a mended time axis: neighbours, weights, samples in gaps."""
-
-    time: np.ndarray
-    left: np.ndarray
-    weight: np.ndarray
-    in_gap: np.ndarray
-    aligned: bool = False  # every record on a grid point (a bench log): values taken as they are
-
-    @property
-    def n(self) -> int:
-        return len(self.time)
 
 
 def parse_mapping(items: Sequence[str]) -> dict[str, str]:
@@ -324,7 +308,7 @@ def to_signals(
     max_gap: float | None = None,
     min_rpm: float = 300.0,
     min_segment: float = 1.0,
-) -> Table:
+) -> SignalTable:
     """Map, resample and segment one or more logs into a signal table (SPEC "Signal table").
 
     Parameters
@@ -350,9 +334,11 @@ def to_signals(
 
     Returns
     -------
-    Table
+    SignalTable
         ``time, ne, tr, fp, lambda`` (those mapped), the kept channels, ``segment`` (and
         ``log`` for several logs); the metadata of the module docstring, with ``mends``.
+        Kept channels are resampled when its rows are asked for (``frame``, ``arrow()``,
+        ``batches()``), at their stored width (:mod:`afrid.logs.table`).
 
     Raises
     ------
@@ -371,23 +357,20 @@ def to_signals(
         raise ValueError("logs must hold at least one log, got none")
     grid = _resampling(logs, rate=rate, max_gap=max_gap, min_rpm=min_rpm,
                        min_segment=min_segment, afr_stoich=afr_stoich)
-    frames: list[pd.DataFrame] = []
+    parts: list[LogColumns] = []
     per_log: list[dict[str, Any]] = []
     units: dict[str, str] = {"time": "s"}
     next_id = 0
     for log in logs:
         selection = _Selection(columns=resolve_mapping(log, mapping, afr_stoich=afr_stoich),
                                kept=_keep_names(log, keep), afr_stoich=afr_stoich)
-        frame, info, next_id = _log_table(log, selection, grid, next_id)
-        for col in frame.columns:
+        part, info, next_id = _log_table(log, selection, grid, next_id)
+        for col in part.columns:
             units.setdefault(col, info["units"][col])
-        if len(logs) > 1:
-            frame.insert(0, "log", log.source)
-        frames.append(frame)
+        parts.append(part)
         per_log.append(info)
-    frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
-    frame = frame[[c for c in frame.columns if c != "segment"] + ["segment"]]
     dt = grid.sample_time
+    table = SignalTable(parts=tuple(parts), source=", ".join(log.source for log in logs))
     meta: dict[str, Any] = {
         "rate": 1.0 / dt if dt else None,
         # not "sample_time": in afrid's signal files that is the model's sample time, which
@@ -397,12 +380,12 @@ def to_signals(
         "min_rpm": min_rpm,
         "min_segment": min_segment,
         "off_segment": OFF_SEGMENT,
-        "units": {c: units.get(c, "") for c in frame.columns},
+        "units": {c: units.get(c, "") for c in table.columns},
         "logs": per_log,
     }
     if len(per_log) == 1:
         meta.update({k: v for k, v in per_log[0].items() if k != "units"})
-    return Table(frame=frame, meta=meta, source=", ".join(log.source for log in logs))
+    return SignalTable(parts=table.parts, meta=meta, source=table.source)
 
 
 def _resampling(logs: Sequence[RawLog], *, rate, max_gap, min_rpm, min_segment,
@@ -422,21 +405,26 @@ def _resampling(logs: Sequence[RawLog], *, rate, max_gap, min_rpm, min_segment,
 
 
 def _log_table(log: RawLog, selection: _Selection, grid: Resampling,
-               first_id: int) -> tuple[pd.DataFrame, dict[str, Any], int]:
-    """One log's table: mend the time stamps, resample, mark segments, gather metadata."""
-    names = list(selection.columns.values()) + selection.kept
-    _refuse_aliasing(log, names, grid.sample_time)
-    log.load(names)
-    axis = mend_time(log, names=list(selection.columns.values()),
-                     sample_time=grid.sample_time, max_gap=grid.max_gap)
+               first_id: int) -> tuple[LogColumns, dict[str, Any], int]:
+    """One log's table: mend the time stamps, resample, mark segments, gather metadata.
+
+    The mapped columns are decoded and resampled here; the kept channels only when the
+    table's rows are asked for (:meth:`LogColumns.arrays`), a span at a time."""
+    mapped = list(selection.columns.values())
+    _refuse_aliasing(log, mapped + selection.kept, grid.sample_time)
+    # one pass for the mapped channels; kept ones too unless the log decodes spans lazily
+    log.load(mapped if log.spans_lazily else mapped + selection.kept)
+    axis = mend_time(log, names=mapped, sample_time=grid.sample_time, max_gap=grid.max_gap)
     warn_mends(log.source, (*log.mends, *axis.mends))
     on_grid = _grid(log, axis, grid)
     data, units = _resampled(log, selection, axis, on_grid)
+    kept = _kept(log, selection, data, units)
     segment, segments, next_id = _segments(data, on_grid, grid, first_id)
     data["segment"] = segment
     units["segment"] = "-"
     info = _log_info(log, selection, axis, units, segments)
-    return pd.DataFrame(data, copy=False), info, next_id
+    part = LogColumns(log=log, fixed=data, kept=kept, rows=axis.rows, grid=on_grid)
+    return part, info, next_id
 
 
 def _refuse_aliasing(log: RawLog, names: Sequence[str], dt: float | None) -> None:
@@ -452,14 +440,14 @@ def _refuse_aliasing(log: RawLog, names: Sequence[str], dt: float | None) -> Non
             )
 
 
-def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
+def _grid(log: RawLog, axis: Axis, grid: Resampling) -> Grid:
     """Grid points over the mended axis: left neighbour, weight, whether in a gap."""
     t, dt = axis.time, grid.sample_time
     if len(t) < 2 or not dt:
         _warn_few(log, len(t))
         n = len(t)
         zeros = np.zeros(n)
-        return _Grid(time=zeros, left=np.zeros(n, dtype=np.int64), weight=zeros,
+        return Grid(time=zeros, left=np.zeros(n, dtype=np.int64), weight=zeros,
                      in_gap=np.zeros(n, dtype=bool))
     span_n = (t[-1] - t[0]) / dt
     if span_n > min(_MAX_SAMPLES, _ROWS_FLOOR + _ROWS_PER_RECORD * len(t)):
@@ -472,7 +460,7 @@ def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
     at = t[0] + dt * np.arange(n)
     if n == len(t) and not len(axis.breaks) and np.max(np.abs(t - at)) <= 1e-6 * dt:
         # a uniform log (bench, MDF) on its own grid: no search, no blending, exact values
-        return _Grid(time=dt * np.arange(n), left=np.arange(n), weight=np.zeros(n),
+        return Grid(time=dt * np.arange(n), left=np.arange(n), weight=np.zeros(n),
                      in_gap=np.zeros(n, dtype=bool), aligned=True)
     left = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 2)
     span = t[left + 1] - t[left]
@@ -480,7 +468,7 @@ def _grid(log: RawLog, axis: Axis, grid: Resampling) -> _Grid:
     broken = np.zeros(len(t), dtype=bool)
     broken[axis.breaks] = True  # the interval before record k is a break in the clock
     in_gap = ((span > grid.max_gap) | broken[left + 1]) & (w > 0) & (w < 1)
-    return _Grid(time=dt * np.arange(n), left=left, weight=w, in_gap=in_gap)
+    return Grid(time=dt * np.arange(n), left=left, weight=w, in_gap=in_gap)
 
 
 def _warn_few(log: RawLog, n: int) -> None:
@@ -494,23 +482,15 @@ def _warn_few(log: RawLog, n: int) -> None:
 
 
 def _resampled(log: RawLog, selection: _Selection, axis: Axis,
-               g: _Grid) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """The mapped columns (linear) and the kept channels (linear, or held if flags)."""
+               g: Grid) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The mapped columns, linear on the grid, as float64."""
     last = max(len(axis.rows) - 1, 0)
     nxt = np.minimum(g.left + 1, last)
-    hold_at = np.where(g.weight >= 1.0, nxt, g.left)
 
     def linear(v: np.ndarray) -> np.ndarray:
         if g.aligned:
             return np.array(v, dtype=np.float64)
         out = v[g.left] + g.weight * (v[nxt] - v[g.left]) if len(v) else v[:0]
-        out[g.in_gap] = np.nan
-        return out
-
-    def hold(v: np.ndarray) -> np.ndarray:
-        if g.aligned:
-            return np.array(v, dtype=np.float64)
-        out = v[hold_at].astype(np.float64) if len(v) else v[:0]
         out[g.in_gap] = np.nan
         return out
 
@@ -522,16 +502,27 @@ def _resampled(log: RawLog, selection: _Selection, axis: Axis,
             values = _column(log, col, selection.columns[col], axis, selection.afr_stoich)
             data[name] = linear(values)
             units[name] = COLUMN_UNITS[name]
-    for chan in selection.kept:
-        c = log.channel(chan)
-        name = chan if chan not in data and chan not in ("segment", "log") else f"{chan} (log)"
-        values = axis.take(log.physical(chan))
-        data[name] = hold(values) if c.is_bitfield else linear(values)
-        units[name] = c.units
     return data, units
 
 
-def _segments(data: dict[str, np.ndarray], g: _Grid, grid: Resampling,
+def _kept(log: RawLog, selection: _Selection, data: Mapping[str, np.ndarray],
+          units: dict[str, str]) -> tuple[Kept, ...]:
+    """The kept channels: column name (``NAME (log)`` where it would clash), held or
+    linear, column type from the stored type (:func:`afrid.logs.table.kept_dtype`)."""
+    kept = []
+    taken = set(data) | {"segment", "log"}
+    stored = log.span(selection.kept, 0, 1)  # the stored dtypes; nothing else decoded
+    for chan in selection.kept:
+        c = log.channel(chan)
+        name = chan if chan not in taken else f"{chan} (log)"
+        taken.add(name)
+        kept.append(Kept(name=name, channel=c, hold=c.is_bitfield,
+                         dtype=kept_dtype(stored[chan].dtype, c, c.is_bitfield)))
+        units[name] = c.units
+    return tuple(kept)
+
+
+def _segments(data: dict[str, np.ndarray], g: Grid, grid: Resampling,
               first_id: int) -> tuple[np.ndarray, list[dict[str, Any]], int]:
     """The ``segment`` column and the list of stretches with their reasons."""
     dt = grid.sample_time or 0.0

@@ -188,8 +188,8 @@ def read_mlg(path: str | os.PathLike | None = None, *, data: bytes | None = None
     keep = _check_crc(buf, runs, head.stride, name)
     n_records = sum(k if m is None else int(m.sum()) for (_, k), m in zip(runs, keep,
                                                                            strict=True))
-    decode = _decoder(buf, runs, keep, head.stride, slots, n_records)
-    columns = LazyColumns([c.name for c in channels], n_records, decode)
+    decode, decode_span = _decoder(buf, runs, keep, head.stride, slots, n_records)
+    columns = LazyColumns([c.name for c in channels], n_records, decode, decode_span)
     first = decode([_TICK_SLOT] + (["Time"] if "Time" in slots else []))  # one pass for both
     ticks = first.pop(_TICK_SLOT).astype(np.uint16)
     columns.put(first)
@@ -485,37 +485,58 @@ def _check_crc(buf, runs, stride: int, name: str) -> list[np.ndarray | None]:
 
 
 def _decoder(buf, runs, keep, stride: int, slots: dict[str, _Slot], n_records: int):
-    """A function that decodes the named channels in one pass over the records."""
+    """Two functions: ``decode(names)`` decodes the named channels in one pass over every
+    record, ``decode_span(names, start, stop)`` over the records ``start:stop`` only."""
+    chunks = []  # (run, first, count, byte offset, first record kept, records kept)
+    pos = 0
+    for r, first, count, at in _chunks(runs, stride):
+        n = count if keep[r] is None else int(keep[r][first:first + count].sum())
+        chunks.append((r, first, count, at, pos, n))
+        pos += n
+    starts = np.array([c[4] for c in chunks], dtype=np.int64)
 
-    def decode(names: list[str]) -> dict[str, np.ndarray]:
+    def decode_span(names: list[str], start: int, stop: int) -> dict[str, np.ndarray]:
         wanted = {n: slots[n] for n in names}
         fields = sorted({(s.offset, s.dtype) for s in wanted.values()})
         index = {f: k for k, f in enumerate(fields)}
         dtype = np.dtype({"names": [f"v{k}" for k in range(len(fields))],
                           "formats": [dt for _, dt in fields],
                           "offsets": [o for o, _ in fields], "itemsize": stride})
-        out = {n: np.empty(n_records, dtype=np.dtype(s.dtype).newbyteorder("="))
-               for n, s in wanted.items()}
-        pos = 0
-        for r, first, count, at in _chunks(runs, stride):
-            block = np.frombuffer(buf, dtype=dtype, count=count, offset=at)
+        stop = max(start, min(stop, n_records))
+        out_dtype = {n: np.uint8 if s.bit is not None else np.dtype(s.dtype).newbyteorder("=")
+                     for n, s in wanted.items()}
+        out = {n: np.empty(stop - start, dtype=out_dtype[n]) for n in wanted}
+        first_chunk = max(int(np.searchsorted(starts, start, side="right")) - 1, 0)
+        for r, first, count, at, kept_at, n in chunks[first_chunk:]:
+            if kept_at >= stop:
+                break
+            lo, hi = max(start, kept_at) - kept_at, min(stop, kept_at + n) - kept_at
+            if hi <= lo:
+                continue
             mask = None if keep[r] is None else keep[r][first:first + count]
-            n = count if mask is None else int(mask.sum())
+            if mask is None:
+                raw_lo, raw_hi, pick = lo, hi, None
+            else:
+                idx = np.flatnonzero(mask)
+                raw_lo, raw_hi = int(idx[lo]), int(idx[hi - 1]) + 1
+                pick = idx[lo:hi] - raw_lo
+            block = np.frombuffer(buf, dtype=dtype, count=raw_hi - raw_lo,
+                                  offset=at + raw_lo * stride)
+            dest = slice(kept_at + lo - start, kept_at + hi - start)
             for cname, s in wanted.items():
                 v = block[f"v{index[(s.offset, s.dtype)]}"]
-                if mask is not None:
-                    v = v[mask]
+                if pick is not None:
+                    v = v[pick]
                 if s.bit is not None:
                     v = (v >> s.bit) & 1
-                out[cname][pos:pos + n] = v
-            pos += n
-            _release(buf, at, count * stride)
-        for cname, s in wanted.items():
-            if s.bit is not None:
-                out[cname] = out[cname].astype(np.uint8)
+                out[cname][dest] = v
+            _release(buf, at + raw_lo * stride, (raw_hi - raw_lo) * stride)
         return out
 
-    return decode
+    def decode(names: list[str]) -> dict[str, np.ndarray]:
+        return decode_span(names, 0, n_records)
+
+    return decode, decode_span
 
 
 def _time_axis(columns: LazyColumns, channels: list[Channel], ticks: np.ndarray):

@@ -26,12 +26,15 @@ import csv
 import io
 import os
 import re
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..errors import LogFormatError
 from .base import Channel, Marker, Mend, RawLog, header_fields, read_log_bytes
+
+if TYPE_CHECKING:  # pandas parses text logs; an .mlg import does not load it
+    import pandas as pd
 
 __all__ = ["read_text_log", "FLAG_WORDS", "MISSING_WORDS"]
 
@@ -196,6 +199,8 @@ def _body(lines: list[str], first: int, sep: str, width: int, name: str):
 def _values(rows: list[str], line_no: list[int], names: list[str], sep: str, decimal: str,
             name: str):
     """Every column as float64, the first missing cell per column, the flag columns."""
+    import pandas as pd
+
     if not rows:
         return {n: np.zeros(0) for n in names}, {}, set()
     # quotes are stripped per cell below, not parsed: a stray '"' must not swallow lines
