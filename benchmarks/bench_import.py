@@ -105,6 +105,7 @@ def _child(task: str, path: str, keep: str, out: str, repeat: int) -> None:
 
     def full() -> None:
         nonlocal table
+        table = None  # the last run's table is not part of this run's peak
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             table = to_signals([read_log(path)], keep=keep.split(";") if keep else (),

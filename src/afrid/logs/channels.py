@@ -234,6 +234,8 @@ def _refuse_missing(log: RawLog, col: str, chan: str, rows: np.ndarray,
 def _check_range(log: RawLog, col: str, chan: str, values: np.ndarray,
                  rows: np.ndarray) -> None:
     lo, hi = RANGES[col]
+    if not len(values) or (lo <= values.min() and values.max() <= hi):  # NaN: not <=
+        return
     bad = ~np.isfinite(values) | (values < lo) | (values > hi)
     if col == "lambda":
         bad &= values != 0.0
@@ -488,8 +490,8 @@ def _resampled(log: RawLog, selection: _Selection, axis: Axis,
     nxt = np.minimum(g.left + 1, last)
 
     def linear(v: np.ndarray) -> np.ndarray:
-        if g.aligned:
-            return np.array(v, dtype=np.float64)
+        if g.aligned:  # the values as they are (a view: nothing writes to them)
+            return np.asarray(v, dtype=np.float64)
         out = v[g.left] + g.weight * (v[nxt] - v[g.left]) if len(v) else v[:0]
         out[g.in_gap] = np.nan
         return out

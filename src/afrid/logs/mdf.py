@@ -83,8 +83,10 @@ def read_mdf(path: str | os.PathLike, *, name: str | None = None) -> RawLog:
 
     def decode(names: list[str]) -> dict[str, np.ndarray]:
         chosen = [by_name[n] for n in names]
-        # one select reads each group's data block once for all its channels
-        signals = _guarded(lambda: mdf.select([(None, e.group, e.index) for e in chosen]),
+        # one select reads each group's data block once for all its channels; the masters
+        # are read already (copy_master=False: not one copy of the time axis per channel)
+        signals = _guarded(lambda: mdf.select([(None, e.group, e.index) for e in chosen],
+                                              copy_master=False),
                            name, f"{len(chosen)} channel(s)")
         return {e.name: _on_axis(e, s, times, ref, name)
                 for e, s in zip(chosen, signals, strict=True)}
@@ -226,14 +228,17 @@ def _rate(t: np.ndarray) -> float:
 
 def _on_axis(e: _Entry, signal, times: dict[int, np.ndarray], ref: int,
              name: str) -> np.ndarray:
-    """One channel's physical values at the record times of the reference group."""
+    """One channel's physical values at the record times of the reference group, in their
+    stored type (an integer channel stays integer: the table keeps it at that width)."""
     values = np.asarray(signal.samples)
     if values.dtype.kind not in "iufb":
         raise LogFormatError(
             f"{name}: channel {e.name!r} (group {e.group}) holds {values.dtype} values, not "
             "numbers; leave it out of --map and --keep"
         )
-    values = values.astype(np.float64, copy=False)
+    if values.dtype.kind == "b" or values.dtype.byteorder not in "=|":
+        values = values.astype(values.dtype.newbyteorder("=") if values.dtype.kind != "b"
+                               else np.uint8)
     if e.group == ref:
         return values
     own, target = times[e.group], times[ref]

@@ -175,6 +175,8 @@ def _close_breaks(log: RawLog, time: np.ndarray, rows: np.ndarray, step: float,
     if len(time) < 2:
         return time, np.zeros(0, dtype=np.int64)
     d = np.diff(time)
+    if d.min() >= 0 and d.max() <= CLOCK_JUMP_MIN:  # no reset, no jump: two passes, not six
+        return time, np.zeros(0, dtype=np.int64)
     rest = float(d[d > 0].sum())
     reset = d < 0
     jump = (d > CLOCK_JUMP_MIN) & (d > rest - np.where(d > 0, d, 0.0))

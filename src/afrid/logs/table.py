@@ -121,10 +121,12 @@ class LogColumns:
             left, weight = g.left[a:b], g.weight[a:b]
             nxt = np.minimum(left + 1, last)
             hold_at = np.where(weight >= 1.0, nxt, left)
-        r0 = int(self.rows[left[0]])
-        raw = self.log.span([k.channel.name for k in self.kept], r0,
-                            int(self.rows[nxt[-1]]) + 1)
-        il, ir, ih = (self.rows[p] - r0 for p in (left, nxt, hold_at))
+        r0, r1 = int(self.rows[left[0]]), int(self.rows[nxt[-1]]) + 1
+        raw = self.log.span([k.channel.name for k in self.kept], r0, r1)
+        if g.aligned and r1 - r0 == b - a:  # every record of the span, in order: no gather
+            il = ir = ih = slice(None)
+        else:
+            il, ir, ih = (self.rows[p] - r0 for p in (left, nxt, hold_at))
         gap = g.in_gap[a:b]
         valid = None if not gap.any() else ~gap
         out = {}
