@@ -151,3 +151,17 @@ def test_importing_an_mlg_loads_neither_pandas_nor_asammdf_nor_scipy():
     done = subprocess.run([sys.executable, "-c", code, str(DATA / "short.mlg")],
                           capture_output=True, text=True, check=True)
     assert done.stdout.strip() == ""
+
+
+def test_kept_columns_read_back_as_numbers_through_both_readers(tmp_path):
+    out = tmp_path / "long.parquet"
+    with pytest.warns(UserWarning, match="stamped"):
+        table = to_signals([read_mlg(DATA / "long.mlg")], keep="all")
+    write_batches(table.batches(), out, kind="signals", meta=table.meta)
+    gaps = np.isnan(table.frame["ne"].to_numpy())
+    for arrow in (False, True):
+        back = read_table(out, kind="signals", arrow=arrow)
+        for col in table.meta["kept"]:
+            values = back.numeric(col)
+            assert values.dtype == np.float64, col
+            assert np.isnan(values[gaps]).all(), col

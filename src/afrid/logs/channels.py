@@ -372,7 +372,7 @@ def to_signals(
         parts.append(part)
         per_log.append(info)
     dt = grid.sample_time
-    table = SignalTable(parts=tuple(parts), source=", ".join(log.source for log in logs))
+    columns = SignalTable(parts=tuple(parts)).columns
     meta: dict[str, Any] = {
         "rate": 1.0 / dt if dt else None,
         # not "sample_time": in afrid's signal files that is the model's sample time, which
@@ -382,12 +382,13 @@ def to_signals(
         "min_rpm": min_rpm,
         "min_segment": min_segment,
         "off_segment": OFF_SEGMENT,
-        "units": {c: units.get(c, "") for c in table.columns},
+        "units": {c: units.get(c, "") for c in columns},
         "logs": per_log,
     }
     if len(per_log) == 1:
         meta.update({k: v for k, v in per_log[0].items() if k != "units"})
-    return SignalTable(parts=table.parts, meta=meta, source=table.source)
+    return SignalTable(parts=tuple(parts), meta=meta,
+                       source=", ".join(log.source for log in logs))
 
 
 def _resampling(logs: Sequence[RawLog], *, rate, max_gap, min_rpm, min_segment,

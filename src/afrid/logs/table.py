@@ -33,12 +33,16 @@ import pyarrow as pa
 
 from .base import Channel, RawLog
 
-__all__ = ["Grid", "Kept", "LogColumns", "SignalTable", "kept_dtype", "BATCH_BYTES"]
+__all__ = ["Grid", "Kept", "LogColumns", "SignalTable", "kept_dtype", "BATCH_BYTES",
+           "BATCH_ROWS"]
 
 #: Bytes of kept columns per record batch (one Parquet row group): big enough that a table
 #: of a thousand channels has few row groups, small enough that a 1 GB log stays far below
 #: its memory target.
 BATCH_BYTES = 64 << 20
+#: Rows per batch at most: the gather indices and float64 temporaries of a span cost about
+#: 64 bytes a row whatever is kept (a 1 GB log with 3 kept channels: 45 MB in one batch).
+BATCH_ROWS = 1 << 18
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -170,10 +174,6 @@ def _text_column(text: str, n: int) -> pa.Array:
                                                   pa.py_buffer(data * n)])
 
 
-def _null_column(dtype: pa.DataType, n: int) -> pa.Array:
-    return pa.nulls(n, type=dtype)
-
-
 @dataclass(frozen=True, kw_only=True)
 class SignalTable:
     """An imported signal table: its metadata, its schema, its rows as record batches.
@@ -221,7 +221,7 @@ class SignalTable:
         schema = self.schema
         emitted = False
         for part in self.parts:
-            step = max(4096, batch_bytes // max(part.kept_bytes_per_row(), 1))
+            step = min(BATCH_ROWS, max(4096, batch_bytes // max(part.kept_bytes_per_row(), 1)))
             for a in range(0, part.n, step):
                 yield self._batch(part, a, min(a + step, part.n), schema)
                 emitted = True
@@ -235,7 +235,7 @@ class SignalTable:
             if f.name == "log":
                 out.append(_text_column(part.log.source, b - a))
             elif f.name not in arrays:
-                out.append(_null_column(f.type, b - a))
+                out.append(pa.nulls(b - a, type=f.type))  # a channel this log lacks
             elif arrays[f.name].type != f.type:
                 out.append(arrays[f.name].cast(f.type))
             else:
