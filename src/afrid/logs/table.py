@@ -216,12 +216,16 @@ class SignalTable:
         return len(self) * width + (text if len(self.parts) > 1 else 0)
 
     def batches(self, batch_bytes: int = BATCH_BYTES) -> Iterator[pa.RecordBatch]:
-        """The rows as record batches of about ``batch_bytes`` of kept columns each (at least
-        one batch, empty for an empty table)."""
+        """The rows as record batches of about ``batch_bytes`` of kept columns each, and at
+        most a sixteenth of a log's kept columns (a smaller log's peak memory then stays
+        near its size), 4096 to :data:`BATCH_ROWS` rows; at least one batch, empty for an
+        empty table."""
         schema = self.schema
         emitted = False
         for part in self.parts:
-            step = min(BATCH_ROWS, max(4096, batch_bytes // max(part.kept_bytes_per_row(), 1)))
+            per_row = max(part.kept_bytes_per_row(), 1)
+            budget = min(batch_bytes, part.n * per_row // 16)
+            step = min(BATCH_ROWS, max(4096, budget // per_row))
             for a in range(0, part.n, step):
                 yield self._batch(part, a, min(a + step, part.n), schema)
                 emitted = True
