@@ -165,3 +165,20 @@ def test_kept_columns_read_back_as_numbers_through_both_readers(tmp_path):
             values = back.numeric(col)
             assert values.dtype == np.float64, col
             assert np.isnan(values[gaps]).all(), col
+
+
+def test_a_failure_while_streaming_leaves_the_old_output_and_no_temporary(tmp_path):
+    from afrid.errors import LogFormatError
+
+    table = to_signals([read_mlg(DATA / "short.mlg")], keep="all")
+    out = tmp_path / "drive.parquet"
+    out.write_bytes(b"the old file")
+
+    def failing():
+        yield from table.batches()
+        raise LogFormatError("short.mlg: byte 9: corrupt")
+
+    with pytest.raises(LogFormatError, match="byte 9"):
+        write_batches(failing(), out, kind="signals", meta=table.meta)
+    assert out.read_bytes() == b"the old file"
+    assert [p.name for p in tmp_path.iterdir()] == ["drive.parquet"]

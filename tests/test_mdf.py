@@ -59,8 +59,9 @@ def test_groups_at_different_rates_and_a_unit_in_us(tmp_path):
     # linear channels of the slow group are interpolated exactly (linear in time); ti in us
     np.testing.assert_allclose(f["fp"][inside], (3000 + 500 * t[inside]) * 1e-3, rtol=1e-12)
     np.testing.assert_allclose(f["ne"], 1000 + 100 * t, rtol=1e-12)
-    # an integer channel is held, never blended
+    # an integer channel is held, never blended, and stays an integer of its stored width
     np.testing.assert_array_equal(f["gear"][inside], np.floor(t[inside] / 0.5 + 1e-9))
+    assert f["gear"].dtype == np.uint8
     assert table.meta["units"]["fp"] == "ms"
 
 
@@ -157,3 +158,17 @@ def test_bench_log_through_mdf_gives_the_parquet_model(tmp_path, bench_log):
                 np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12, err_msg=col)
         else:
             assert a[col].tolist() == b[col].tolist(), col
+
+
+def test_integer_channels_are_held_on_a_finer_grid(tmp_path):
+    t = np.arange(100) * 0.01
+    path = _write(tmp_path / "bench.mf4", [[
+        _sig("nmot_w", t, 1000 + 100 * t, "1/min"), _sig("lamsoni_w", t, np.ones(100), "-"),
+        _sig("gear", t, (np.arange(100) // 10).astype(np.uint8), "")]])
+    table = to_signals([read_log(path)], mapping={"ne": "nmot_w", "lambda": "lamsoni_w"},
+                       keep="gear", rate=1000.0, max_gap=0.02)
+    f = table.frame
+    assert f["gear"].dtype == np.uint8 and len(f) == 991
+    # the record at or before each 1 ms grid point, never a blend of two gears
+    record = np.floor(f["time"].to_numpy() / 0.01 + 1e-9).astype(int)
+    np.testing.assert_array_equal(f["gear"], record // 10)

@@ -72,8 +72,10 @@ class Channel:
 
     @property
     def is_bitfield(self) -> bool:
-        """True for bit fields and other integer flags that must not be interpolated."""
-        return self.type_name.endswith("BITFIELD") or self.type_name in ("BIT", "flag") or (
+        """True for bit fields and other integer flags that must not be interpolated (MDF
+        integer channels too: gears, states, counters)."""
+        return self.type_name.endswith("BITFIELD") or self.type_name in (
+            "BIT", "flag", "MDF int") or (
             self.display_style != "Float" or self.units.lower() == "bits"
         )
 
