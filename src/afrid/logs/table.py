@@ -217,14 +217,14 @@ class SignalTable:
 
     def batches(self, batch_bytes: int = BATCH_BYTES) -> Iterator[pa.RecordBatch]:
         """The rows as record batches of about ``batch_bytes`` of kept columns each, and at
-        most a sixteenth of a log's kept columns (a smaller log's peak memory then stays
-        near its size), 4096 to :data:`BATCH_ROWS` rows; at least one batch, empty for an
-        empty table."""
+        most a sixteenth of a log's kept columns or 8 MB (a smaller log's peak memory then
+        stays near its size, a small log is one row group), 4096 to :data:`BATCH_ROWS` rows;
+        at least one batch, empty for an empty table."""
         schema = self.schema
         emitted = False
         for part in self.parts:
             per_row = max(part.kept_bytes_per_row(), 1)
-            budget = min(batch_bytes, part.n * per_row // 16)
+            budget = min(batch_bytes, max(part.n * per_row // 16, 8 << 20))
             step = min(BATCH_ROWS, max(4096, budget // per_row))
             for a in range(0, part.n, step):
                 yield self._batch(part, a, min(a + step, part.n), schema)
