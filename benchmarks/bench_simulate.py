@@ -1,46 +1,47 @@
-"""Simulation speed (issue 2): the network kernel against one scipy lfilter call.
+"""Simulation speed (issues 2 and 13): the network kernel against one scipy lfilter call.
 
 Prints, in one run on this machine:
-- in-process: 10^6 samples through both paths of the published model (median of 7 after
-  warm-up) and one order-4 ``scipy.signal.lfilter`` on 10^6 samples (median of 7): target
-  ratio <= 10;
+- in-process: 10^6 samples through both paths of the published model and one order-4
+  ``scipy.signal.lfilter`` on 10^6 samples, interleaved, median of 9 after warm-up: target
+  ratio <= 5 (moonshot <= 3); the kernel in use (C extension or numba);
 - CLI: ``afrid simulate`` on a 10^6-row file less its start-up (the same command on a
-  10-row file), against the same lfilter figure: target ratio <= 20;
-- ``afrid simulate --help`` wall time (best of 5): target <= 0.35 s.
+  10-row file), medians of 7 interleaved runs, against the same lfilter figure: target ratio
+  <= 15 (moonshot <= 6), and the 10-row start-up itself: target <= 0.40 s;
+- ``afrid simulate --help`` (median of 5): target <= 0.35 s.
 
 Run: ``.venv/bin/python benchmarks/bench_simulate.py``
 """
 
 from __future__ import annotations
 
-import math
 import os
-import shutil
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 
 import numpy as np
 import pandas as pd
+from _timing import afrid_cli, time_command
 from scipy.signal import butter, lfilter
 
 from afrid.modelfiles import write_network
 from afrid.paper import published_network
-from afrid.simulate import simulate
+from afrid.simulate import COMPILED_MIN, simulate
 
 N = 1_000_000
 
 
-def median_time(fn, repeat=7):
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
+def interleaved_medians(fns, repeat=9):
+    """Median wall time of each function, run in turn (A B A B ...) after one warm-up."""
+    for fn in fns:
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            times[i].append(time.perf_counter() - t)
+    return [statistics.median(t) for t in times], times
 
 
 def inputs(n, seed=0):
@@ -53,15 +54,13 @@ def inputs(n, seed=0):
     return pd.DataFrame({"time": k * 0.1, "ne": ne, "tr": tr, "fp": fp})
 
 
-def afrid_cli() -> list[str]:
-    exe = shutil.which("afrid", path=os.path.dirname(sys.executable))
-    return [exe] if exe else [sys.executable, "-m", "afrid.cli"]
+def kernel_name() -> str:
+    try:
+        from afrid import _ckernel
 
-
-def run_cli(args):
-    t = time.perf_counter()
-    subprocess.run(afrid_cli() + args, check=True, capture_output=True)
-    return time.perf_counter() - t
+        return f"C extension ({_ckernel.ISA})"
+    except ImportError:
+        return "numba (the C extension is not built)"
 
 
 def main() -> None:
@@ -69,12 +68,16 @@ def main() -> None:
     frame = inputs(N)
     ne, tr, fp = (frame[c].to_numpy() for c in ("ne", "tr", "fp"))
     b, a = butter(4, 0.2)
-    t_lfilter = median_time(lambda: lfilter(b, a, tr))
-    t_net = median_time(lambda: simulate(net, ne, tr, fp))
-    print(f"lfilter order 4, 1e6 samples:            {t_lfilter * 1e3:8.2f} ms")
+    (t_lfilter, t_net), raw = interleaved_medians(
+        [lambda: lfilter(b, a, tr), lambda: simulate(net, ne, tr, fp)])
+    ratios = sorted(n / f for f, n in zip(*raw, strict=True))
+    print(f"kernel: {kernel_name()}; records of {COMPILED_MIN} samples or more")
+    print(f"lfilter order 4, 1e6 samples:            {t_lfilter * 1e3:8.2f} ms (median of 9)")
     print(f"network, both paths, 1e6 samples:       {t_net * 1e3:8.2f} ms  "
-          f"ratio {t_net / t_lfilter:5.1f} (target <= 10)")
+          f"ratio {t_net / t_lfilter:5.1f} (target <= 5, moonshot <= 3); pairwise ratios "
+          f"{ratios[0]:.1f} .. {ratios[-1]:.1f}")
 
+    afrid = afrid_cli()
     with tempfile.TemporaryDirectory() as tmp:
         model = os.path.join(tmp, "paper.parquet")
         write_network(net, model)
@@ -82,19 +85,18 @@ def main() -> None:
         frame.to_parquet(big)
         frame.iloc[:10].to_parquet(small)
         out = os.path.join(tmp, "out.parquet")
-        run_cli(["simulate", "--model", model, small, "-o", out])  # warm the numba cache
-        # interleaved, best of 7 each: start-up varies by a few hundred ms on this machine
-        t_small, t_big = math.inf, math.inf
-        for _ in range(7):
-            t_small = min(t_small, run_cli(["simulate", "--model", model, small, "-o", out]))
-            t_big = min(t_big, run_cli(["simulate", "--model", model, big, "-o", out]))
-        work = t_big - t_small
-        print(f"CLI simulate, 10 rows (start-up):        {t_small * 1e3:8.1f} ms")
-        print(f"CLI simulate, 1e6 rows:                  {t_big * 1e3:8.1f} ms")
+        t_small, t_big = time_command(
+            [*afrid, "simulate", "--model", model, small, "-o", out],
+            [*afrid, "simulate", "--model", model, big, "-o", out], runs=7)
+        work = t_big.wall - t_small.wall
+        print(f"CLI simulate, 10 rows (start-up):        {t_small}")
+        print(f"CLI simulate, 1e6 rows:                  {t_big}")
         print(f"CLI simulate, 1e6 rows less start-up:    {work * 1e3:8.1f} ms  "
-              f"ratio {work / t_lfilter:5.1f} (target <= 20)")
-    t_help = min(run_cli(["simulate", "--help"]) for _ in range(5))
-    print(f"afrid simulate --help:                   {t_help:8.3f} s   (target <= 0.35)")
+              f"ratio {work / t_lfilter:5.1f} (target <= 15, moonshot <= 6); cpu "
+              f"{(t_big.cpu - t_small.cpu) * 1e3:.1f} ms")
+        print(f"start-up on 10 rows: {t_small.wall:.3f} s (target <= 0.40 s, moonshot <= 0.25 s)")
+    (t_help,) = time_command([*afrid, "simulate", "--help"], runs=5)
+    print(f"afrid simulate --help:                   {t_help.wall:8.3f} s   (target <= 0.35)")
 
 
 if __name__ == "__main__":

@@ -26,20 +26,16 @@ fi
 OPS=${OPS:-"OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"}
 n_ops=$(echo $OPS | wc -w)
 
-echo "== fit: $((2 * n_ops)) local models, structure by free-run simulation SSR" >&2
-fit_one() {  # op path
-    if ! afrid fit "$DATA/estimation/$1-$2.parquet" --op "$1" --path "$2" \
-        --candidates "$OUT/candidates/$1-$2.parquet" \
-        -o "$OUT/models/$1-$2.parquet" 2> "$OUT/models/$1-$2.log"; then
-        cat "$OUT/models/$1-$2.log" >&2
-        return 1
-    fi
-    echo "   $1 $2: $(tail -n 1 "$OUT/models/$1-$2.log")" >&2
-}
-export -f fit_one
-export DATA OUT
-for op in $OPS; do for path in air fuel; do echo "$op $path"; done; done |
-    xargs -P "$JOBS" -L 1 bash -c 'fit_one "$@"' _
+echo "== fit: $((2 * n_ops)) local models in one batch ($JOBS processes), structure by free-run" \
+    "simulation SSR" >&2
+files=()
+for op in $OPS; do for path in air fuel; do files+=("$DATA/estimation/$op-$path.parquet"); done; done
+if ! afrid fit "${files[@]}" --op "$(echo $OPS | tr ' ' ',')" --path all --jobs "$JOBS" \
+    --candidates "$OUT/candidates" -o "$OUT/models" 2> "$OUT/models/fit.log"; then
+    cat "$OUT/models/fit.log" >&2
+    exit 1
+fi
+grep -E '^-> ' "$OUT/models/fit.log" | sed 's/^/   /' >&2
 
 models=()
 for op in $OPS; do for path in air fuel; do models+=("$OUT/models/$op-$path.parquet"); done; done
@@ -50,10 +46,10 @@ afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets local \
     -o "$OUT/network-local.parquet"
 
 echo "== validate on the separate validation experiments" >&2
-afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet \
+afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet --jobs "$JOBS" \
     -o "$OUT/metrics-global.parquet" --plot "$OUT/plots/global"
 afrid validate --model "$OUT/network-local.parquet" "$DATA"/validation/*.parquet \
-    -o "$OUT/metrics-local.parquet" --plot "$OUT/plots/local" 2>/dev/null
+    --jobs "$JOBS" -o "$OUT/metrics-local.parquet" --plot "$OUT/plots/local" 2>/dev/null
 echo "   local offsets: metrics $OUT/metrics-local.parquet, plots $OUT/plots/local/" >&2
 
 echo "== inspect the identified network; the paper's scenarios (Fig. 13 / 14) through it" >&2

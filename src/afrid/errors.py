@@ -17,6 +17,7 @@ __all__ = [
     "PathError",
     "OutputError",
     "AfridWarning",
+    "BatchError",
 ]
 
 
@@ -62,3 +63,7 @@ class OutputError(AfridError, OSError):
 
 class AfridWarning(UserWarning):
     """A result that is valid but probably not what was meant (shown as ``warning: ...``)."""
+
+
+class BatchError(AfridError, RuntimeError):
+    """Tasks of a batch failed (each named in the message), or its scheduler is unusable."""

@@ -28,14 +28,16 @@ import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import DataError, FileFormatError, OutputError, SchemaError
+
+if TYPE_CHECKING:  # pandas loads only where a DataFrame is made or read (0.4 s of start-up)
+    import pandas as pd
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -174,7 +176,9 @@ def _numeric(values: Any, dtype: Any, source: str, col: str, finite: bool) -> np
     if isinstance(dtype, pa.DataType):
         ok = pa.types.is_integer(dtype) or pa.types.is_floating(dtype)
     else:
-        ok = pd.api.types.is_numeric_dtype(dtype) and not pd.api.types.is_bool_dtype(dtype)
+        from pandas.api.types import is_bool_dtype, is_numeric_dtype
+
+        ok = is_numeric_dtype(dtype) and not is_bool_dtype(dtype)
     if not ok:
         raise SchemaError(f"{source}: column {col!r} must be numeric, got {dtype}")
     out = np.asarray(values, dtype=float)
@@ -187,6 +191,38 @@ def _numeric(values: Any, dtype: Any, source: str, col: str, finite: bool) -> np
                 f"value(s), the first at row {first}; fill or cut them before this step"
             )
     return out
+
+
+def _chunk_values(chunk: pa.Array) -> np.ndarray:
+    """A numeric Arrow array as numpy, through its data buffer where it has no nulls.
+
+    pyarrow's own ``to_numpy`` and ``pa.array`` load pandas (0.4 s of a command's start-up)
+    to check for pandas objects; the buffer of a null-free integer or float array is already
+    the numpy array.
+    """
+    t = chunk.type
+    if chunk.null_count == 0 and (pa.types.is_floating(t) or pa.types.is_integer(t)):
+        kind = "f" if pa.types.is_floating(t) else ("i" if pa.types.is_signed_integer(t) else "u")
+        dtype = np.dtype(f"{kind}{t.bit_width // 8}")
+        return np.frombuffer(chunk.buffers()[1], dtype=dtype, count=len(chunk),
+                             offset=chunk.offset * dtype.itemsize)
+    return chunk.to_numpy(zero_copy_only=False)
+
+
+def _column_values(column: pa.ChunkedArray) -> np.ndarray:
+    chunks = [_chunk_values(c) for c in column.chunks]
+    if not chunks:
+        return column.to_numpy()
+    return chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
+
+
+def _arrow_array(values: np.ndarray) -> pa.Array:
+    """``pa.array(values)``, without pandas for a float64 vector (see :func:`_chunk_values`)."""
+    values = np.asarray(values)
+    if values.ndim == 1 and values.dtype == np.float64:
+        data = np.ascontiguousarray(values)
+        return pa.Array.from_buffers(pa.float64(), data.size, [None, pa.py_buffer(data)])
+    return pa.array(values)
 
 
 def _missing(source: str, col: str, have: Iterable[str]) -> SchemaError:
@@ -242,11 +278,7 @@ class ArrowTable:
         if col not in self.arrow.column_names:
             raise _missing(self.source, col, self.arrow.column_names)
         column = self.arrow.column(col)
-        if column.null_count:
-            values = column.to_numpy(zero_copy_only=False)
-        else:
-            values = column.to_numpy()
-        return _numeric(values, column.type, self.source, col, finite)
+        return _numeric(_column_values(column), column.type, self.source, col, finite)
 
     def strings(self, col: str) -> np.ndarray:
         return np.asarray(self.arrow.column(col).cast(pa.string()).to_numpy(
@@ -257,7 +289,7 @@ class ArrowTable:
         for name, values in columns.items():
             if name in out.column_names:
                 out = out.drop_columns([name])
-            out = out.append_column(name, pa.array(values))
+            out = out.append_column(name, _arrow_array(values))
         return out
 
 
@@ -270,13 +302,14 @@ def _read_arrow(path: str | os.PathLike) -> pa.Table:
                 raise FileFormatError(
                     "<stdin>: no data on standard input; pipe a Parquet file in or give a path"
                 )
-            return pq.read_table(pa.BufferReader(data))
+            return pq.ParquetFile(pa.BufferReader(data)).read()
         p = Path(path)
         if not p.exists():
             raise FileFormatError(f"{name}: no such file; check the path")
         if p.is_dir():
             raise FileFormatError(f"{name}: is a directory, expected a Parquet file")
-        return pq.read_table(p)
+        # ParquetFile, not read_table: read_table loads pyarrow.dataset, which imports pandas
+        return pq.ParquetFile(p).read()
     except FileFormatError:
         raise
     except (pa.ArrowException, OSError, ValueError) as exc:
@@ -422,7 +455,7 @@ def _encoding_options(arrow: pa.Table) -> dict[str, Any]:
         if not pa.types.is_floating(column.type) or column.num_chunks == 0:
             packed.append(name)
             continue
-        head = column.chunk(0).to_numpy(zero_copy_only=False)[:4096]
+        head = _chunk_values(column.chunk(0))[:4096]
         # compared, not subtracted: inf - inf would warn (the candidates' unstable SSR)
         if head.size < 16 or np.count_nonzero(head[1:] != head[:-1]) < head.size // 2:
             packed.append(name)

@@ -21,7 +21,7 @@ import pyarrow as pa
 
 from . import __version__
 from .errors import ModelError, SchemaError
-from .files import Table, read_table, write_table
+from .files import ArrowTable, Table, read_table, write_table
 from .model import LocalARX, Network, PathNetwork, Validity
 from .validators import finite, number, positive, whole, width
 
@@ -145,20 +145,23 @@ def _row_model(row: Mapping[str, Any], quality_columns: Sequence[str], where: st
         raise ModelError(f"{where}: {exc}") from exc
 
 
-def _check_columns(table: Table, columns: Iterable[str]) -> None:
-    missing = [c for c in columns if c not in table.frame.columns]
+def _check_columns(table: Table | ArrowTable, columns: Iterable[str]) -> None:
+    missing = [c for c in columns if c not in table.columns]
     if missing:
         raise SchemaError(f"{table.source}: column(s) {missing} missing; is this an afrid model?")
 
 
-def _records(table: Table) -> list[dict[str, Any]]:
+def _records(table: Table | ArrowTable) -> list[dict[str, Any]]:
+    # Arrow rows are plain Python values: reading a model needs no pandas (0.4 s of start-up)
+    if isinstance(table, ArrowTable):
+        return table.arrow.to_pylist()
     return table.frame.to_dict("records")
 
 
-def local_models_from_table(table: Table) -> list[LocalARX]:
+def local_models_from_table(table: Table | ArrowTable) -> list[LocalARX]:
     """The local models of a ``local-model`` or ``network`` table (strict column types)."""
     _check_columns(table, LOCAL_COLUMNS)
-    quality = [c for c in table.frame.columns if c not in _STRUCTURE and c not in SIGMA_COLUMNS]
+    quality = [c for c in table.columns if c not in _STRUCTURE and c not in SIGMA_COLUMNS]
     ts = table.meta.get("sample_time")
     return [_row_model(row, quality, f"{table.source}, row {i}", ts)
             for i, row in enumerate(_records(table))]
@@ -167,7 +170,7 @@ def local_models_from_table(table: Table) -> list[LocalARX]:
 def read_local_models(path: str | os.PathLike) -> list[LocalARX]:
     """Read the local models of a ``local-model`` (or ``network``) file."""
     return local_models_from_table(read_table(path, kind=("local-model", "network"),
-                                              require_meta=True))
+                                              require_meta=True, arrow=True))
 
 
 def write_local_models(models: Sequence[LocalARX], path: str | os.PathLike, **meta: Any) -> None:
@@ -189,7 +192,7 @@ def network_to_arrow(network: Network) -> pa.Table:
     return table
 
 
-def network_from_table(table: Table) -> Network:
+def network_from_table(table: Table | ArrowTable) -> Network:
     _check_columns(table, (*LOCAL_COLUMNS, *SIGMA_COLUMNS))
     meta = table.meta
     for key in ("sample_time", "delta"):
@@ -223,7 +226,7 @@ def network_from_table(table: Table) -> Network:
 
 def read_network(path: str | os.PathLike) -> Network:
     """Read a ``network`` file (refusing any other kind)."""
-    table = read_table(path, kind="network", require_meta=True)
+    table = read_table(path, kind="network", require_meta=True, arrow=True)
     try:
         return network_from_table(table)
     except ModelError as exc:

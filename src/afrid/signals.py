@@ -4,9 +4,12 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["experiments", "experiment_rows", "experiment_rows_of_keys"]
 
@@ -36,7 +39,9 @@ def experiment_rows_of_keys(
     if keys is None:
         yield None, None
         return
-    uniq = pd.unique(keys)
+    # distinct keys in order of first appearance (numpy: no pandas import for this)
+    values, first = np.unique(keys, return_index=True)
+    uniq = values[np.argsort(first)]
     if len(uniq) == 1:
         yield str(uniq[0]), None
         return

@@ -2,11 +2,16 @@
 
 At every sample the local models' parameters are blended by the normalised validity weights
 at the operating point ``phi(k) = [ne(k), tr(k - delta)]``, and the blended ARX recursion is
-advanced one step. The record is processed in chunks of 4096 samples: a compiled kernel
-computes the log-validities, numpy's vectorised ``exp`` turns them into weights, one matrix
-product blends every parameter and the total weight, and the recursion, which cannot be
-vectorised because each output feeds the next, runs in a second small compiled kernel
-(numba, see docs/dependencies.md).
+advanced one step.
+
+Records of :data:`COMPILED_MIN` samples or more run one compiled pass per path that computes
+the log-validities, their exponentials, the blend of every parameter and the total weight and
+the recursion, block by block: the C extension ``afrid._ckernel``, or numba's
+:mod:`afrid._kernels` where the extension was not built (imported then and only then, machine
+code from the on-disk cache). Shorter records run the same arithmetic in numpy and a Python
+loop, in chunks of 4096 samples, which costs less than loading a compiled kernel
+(docs/dependencies.md). The choice depends on the record length only, so a record gives the
+same result in every process.
 
 Initial state (docs/contract.md): inputs before k = 0 equal their value at k = 0; outputs
 before k = 0 equal the steady state of the model frozen at the first sample;
@@ -18,18 +23,20 @@ from __future__ import annotations
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numba import njit
 
 from .errors import AfridWarning, DataError, ModelError
-from .files import ArrowTable, Table
 from .model import Network, PathNetwork
 from .signals import experiment_rows_of_keys
 from .validators import check_sample_time, time_step
 
+if TYPE_CHECKING:
+    from .files import ArrowTable, Table
+
 __all__ = [
+    "COMPILED_MIN",
     "delayed",
     "path_weights",
     "blended_parameters",
@@ -42,60 +49,89 @@ __all__ = [
 
 _CHUNK = 4096
 _PARALLEL_MIN = 100_000
+#: records at least this long run the compiled kernels: below it, the Python loop (about
+#: 2 us a sample) costs less than importing numba and loading its cache (about 0.3 s)
+COMPILED_MIN = 50_000
 
 
-@njit(cache=True, nogil=True, fastmath=True)
-def _log_weights(ne, trd, cn, isn, ct, isa, isb, out, top):  # pragma: no cover - compiled
-    """Log validities ``out[h, k]``, each sample shifted so its largest entry is 0.
+def _compiled() -> Any:
+    """The compiled one-pass kernel: the C extension if it was built, else numba's."""
+    try:
+        from ._ckernel import path_recursion
+    except ImportError:  # built without a C compiler
+        from ._kernels import path_recursion
+    return path_recursion
 
-    The shift keeps ``exp`` from underflowing to all zeros far outside the grid (the weights
-    are normalised afterwards, so a common factor does not matter). The side-dependent
-    throttle width is applied without a branch (``max`` / ``min`` of the distance), so the
-    inner loop over samples vectorises.
+
+def _log_weights(ne, trd, cn, isn, ct, isa, isb, out, top) -> None:
+    """Log validities ``out (nM, m)``, shifted per sample so the largest is 0 (short records;
+    :func:`afrid._kernels.path_recursion` does the same for long ones)."""
+    dt = trd[None, :] - ct[:, None]
+    x = (ne[None, :] - cn[:, None]) * isn[:, None]
+    up = np.maximum(dt, 0.0) * isa[:, None]
+    dn = np.minimum(dt, 0.0) * isb[:, None]
+    np.negative(x * x + up * up + dn * dn, out=out)
+    np.max(out, axis=0, out=top)
+    out -= top
+
+
+def _no_weight(path: PathNetwork, k: int, ne: np.ndarray, trd: np.ndarray) -> ModelError:
+    return ModelError(
+        f"{path.path} path: at sample {k} (ne {ne[k]:.6g} 1/min, tr(k-delta) "
+        f"{trd[k]:.6g} %) every local model's weight is zero: the point is too far "
+        "from every centre for the widths; check the inputs or widen the validity "
+        "functions (sigma)"
+    )
+
+
+def _finite_output(path: PathNetwork, y: np.ndarray, ne: np.ndarray, trd: np.ndarray
+                   ) -> np.ndarray:
+    """``y``, or the ModelError of its first non-finite sample (one pass over the result)."""
+    if np.all(np.isfinite(y)):
+        return y
+    k = int(np.flatnonzero(~np.isfinite(y))[0])
+    lw, top = np.empty((len(path.models), 1)), np.empty(1)
+    _log_weights(ne[k:k + 1], trd[k:k + 1], *_validity_arrays(path), lw, top)
+    if not np.exp(lw).sum() > 0:  # also NaN: every validity underflowed (or overflowed)
+        raise _no_weight(path, k, ne, trd)
+    raise ModelError(
+        f"{path.path} path: the simulated output is not finite from sample {k} on: the "
+        "blended model is unstable along the record; check the local models (afrid inspect)"
+    )
+
+
+def _blend_recursion(w, theta, ny, u, y, k0, y0, u0, P, path, ne, trd) -> None:
+    """Blend with the weights ``w (nM, m)`` and advance ``y[k0 .. k0 + m - 1]`` (short records).
+
+    The arithmetic of :func:`afrid._kernels.path_recursion`: the inputs' part vectorised, the
+    outputs' part one sample at a time, the term in ``y(k - 1)`` last.
     """
-    nm, n = out.shape
-    for h in range(nm):
-        c_ne = cn[h]
-        s_ne = isn[h]
-        c_tr = ct[h]
-        s_up = isa[h]
-        s_dn = isb[h]
-        for k in range(n):
-            dt = trd[k] - c_tr
-            x = (ne[k] - c_ne) * s_ne
-            up = max(dt, 0.0) * s_up
-            dn = min(dt, 0.0) * s_dn
-            out[h, k] = -(x * x + up * up + dn * dn)
-    for k in range(n):
-        top[k] = out[0, k]
-    for h in range(1, nm):
-        for k in range(n):
-            top[k] = max(top[k], out[h, k])
-    for h in range(nm):
-        for k in range(n):
-            out[h, k] -= top[k]
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def _blended_recursion(P, ny, u, y, k0, y0, u0):  # pragma: no cover - compiled
-    """Advance the ARX recursion over samples ``k0 .. k0 + len(P) - 1`` of ``y``.
-
-    ``P[r] = [c, a_1..a_ny, b_1..b_nb, total weight]``: the parameters blended with the
-    unnormalised weights of sample ``k0 + r`` (one matrix product per chunk, see
-    :func:`simulate_path`); dividing by the total weight normalises them (Eq. 5).
-    """
-    n, npar = P.shape
+    m = w.shape[1]
+    npar = theta.shape[1]
     nb = npar - 2 - ny
-    for r in range(n):
-        k = k0 + r
-        acc = P[r, 0]
-        for i in range(nb):
-            j = k - 1 - i
-            acc += P[r, 1 + ny + i] * (u[j] if j >= 0 else u0)
-        for i in range(ny):
-            j = k - 1 - i
-            acc -= P[r, 1 + i] * (y[j] if j >= 0 else y0)
-        y[k] = acc / P[r, npar - 1]
+    np.matmul(theta.T, w, out=P[:, :m])
+    total = P[npar - 1, :m]
+    if not np.all(total > 0):
+        raise _no_weight(path, k0 + int(np.flatnonzero(~(total > 0))[0]), ne, trd)
+    inv = 1.0 / total
+    acc = P[0, :m].copy()
+    k = np.arange(k0, k0 + m)
+    for i in range(nb):  # the inputs are known: vectorised
+        j = k - 1 - i
+        acc += P[1 + ny + i, :m] * np.where(j >= 0, u[np.maximum(j, 0)], u0)
+    a = P[1:1 + ny, :m].T.tolist()
+    acc_l, inv_l = acc.tolist(), inv.tolist()
+    past = [float(y[k0 - 1 - i]) if k0 - 1 - i >= 0 else y0 for i in range(ny)]
+    out = [0.0] * m
+    for r in range(m):  # each output feeds the next: one sample at a time
+        ar = a[r]
+        v = acc_l[r]
+        for i in range(ny - 1, 0, -1):
+            v -= ar[i] * past[i]
+        v = (v - ar[0] * past[0]) * inv_l[r]
+        out[r] = v
+        past = [v, *past[:-1]]
+    y[k0:k0 + m] = out
 
 
 def delayed(x: np.ndarray, delta: int) -> np.ndarray:
@@ -195,9 +231,12 @@ def simulate_path(
     trd = np.ascontiguousarray(delayed(tr, delta))
     A, B, c = path.stacked()
     nm = len(path.models)
-    # theta[h] = [c, a.., b.., 1]: one matrix product blends every parameter and the total
-    theta = np.hstack([c[:, None], A, B, np.ones((nm, 1))])
+    # theta[h] = [c, a.., b.., 1]: one blend gives every parameter and the total weight
+    theta = np.ascontiguousarray(np.hstack([c[:, None], A, B, np.ones((nm, 1))]))
     ny = A.shape[1]
+    if weights is None and n >= COMPILED_MIN:
+        _compiled()(ne, trd, u, *_validity_arrays(path), theta, ny, y)
+        return _finite_output(path, y, ne, trd)
     if weights is not None:
         weights = np.asarray(weights, dtype=float)
         if weights.shape != (n, nm):
@@ -206,39 +245,23 @@ def simulate_path(
         cn, isn, ct, isa, isb = _validity_arrays(path)
         wbuf = np.empty((nm, min(n, _CHUNK)))
         top = np.empty(min(n, _CHUNK))
-    pbuf = np.empty((min(n, _CHUNK), theta.shape[1]))
+    pbuf = np.empty((theta.shape[1], min(n, _CHUNK)))
     y0 = 0.0
     for k0 in range(0, n, _CHUNK):
         k1 = min(n, k0 + _CHUNK)
         m = k1 - k0
         if weights is None:
             w = wbuf if m == wbuf.shape[1] else np.empty((nm, m))
-            _log_weights(ne[k0:k1], trd[k0:k1], cn, isn, ct, isa, isb, w, top)
+            _log_weights(ne[k0:k1], trd[k0:k1], cn, isn, ct, isa, isb, w, top[:m])
             np.exp(w, out=w)
-            w = w.T
         else:
-            w = weights[k0:k1]
-        P = np.matmul(w, theta, out=pbuf[:m])
-        total = P[:, -1]
-        if not np.all(total > 0):  # also NaN: every validity underflowed (or overflowed)
-            k = k0 + int(np.flatnonzero(~(total > 0))[0])
-            raise ModelError(
-                f"{path.path} path: at sample {k} (ne {ne[k]:.6g} 1/min, tr(k-delta) "
-                f"{trd[k]:.6g} %) every local model's weight is zero: the point is too far "
-                "from every centre for the widths; check the inputs or widen the validity "
-                "functions (sigma)"
-            )
+            w = np.ascontiguousarray(weights[k0:k1].T)
         if k0 == 0:
-            par = P[0] / P[0, -1]
+            par = w[:, 0] @ theta
+            par = par / par[-1]
             y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
-        _blended_recursion(P, ny, u, y, k0, y0, u[0])
-    if not np.all(np.isfinite(y)):  # one pass over the result, not in the hot loop
-        k = int(np.flatnonzero(~np.isfinite(y))[0])
-        raise ModelError(
-            f"{path.path} path: the simulated output is not finite from sample {k} on: the "
-            "blended model is unstable along the record; check the local models (afrid inspect)"
-        )
-    return y
+        _blend_recursion(w, theta, ny, u, y, k0, y0, u[0], pbuf, path, ne, trd)
+    return _finite_output(path, y, ne, trd)
 
 
 def _validity_arrays(path: PathNetwork) -> tuple[np.ndarray, ...]:

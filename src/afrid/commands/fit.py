@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ._batch import jobs_options, show_outcome
 from ._common import (
     Number,
     check_outputs,
@@ -21,6 +22,8 @@ _EXAMPLES = examples(
     "    --candidates OP4-fuel.candidates.parquet -o OP4-fuel.parquet",
     "afrid fit sample_data/estimation/OP1-fuel.parquet --op OP1 --path fuel --method oe \\",
     "    -o OP1-fuel.parquet",
+    "afrid fit sample_data/estimation/OP1-*.parquet --op OP1 --path all --ny 2 --jobs 2 \\",
+    "    -o models",
 )
 
 
@@ -31,11 +34,24 @@ def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
     return lo, hi
 
 
+def _paths(ctx: click.Context, param: click.Parameter, value: str) -> list[str]:
+    """``air``, ``fuel``, ``air,fuel`` or ``all`` -> the list of paths."""
+    names = ["air", "fuel"] if value == "all" else [x.strip() for x in value.split(",")]
+    bad = [x for x in names if x not in ("air", "fuel")]
+    if bad or not names:
+        raise click.BadParameter(
+            f"must be air, fuel, a comma-separated list of them or all, got {value!r}")
+    return list(dict.fromkeys(names))
+
+
 @click.command("fit", epilog=_EXAMPLES)
 @click.argument("data", nargs=-1, required=True, metavar="DATA...")
-@click.option("--op", required=True, metavar="OP", help="Operating point label, e.g. OP1.")
-@click.option("--path", "path", required=True, type=click.Choice(["air", "fuel"]),
-              help="Subsystem: air (u = tr, y = ma) or fuel (u = fp, y = mf).")
+@click.option("--op", required=True, metavar="OP",
+              help="Operating point label, e.g. OP1; a comma-separated list or 'all' fits a "
+                   "batch (one model per (op, path) found in DATA, into -o DIR).")
+@click.option("--path", "path", required=True, metavar="PATH", callback=_paths,
+              help="Subsystem: air (u = tr, y = ma) or fuel (u = fp, y = mf); 'air,fuel' or "
+                   "'all' fits a batch.")
 @click.option("--ny", default="1:5", show_default=True, metavar="LO:HI",
               help="Output order range (inclusive); a single number fixes it.")
 @click.option("--nu", default="1:4", show_default=True, metavar="LO:HI",
@@ -62,12 +78,18 @@ def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
                    "measured output went through (the method before issue 11).")
 @click.option("--candidates", "candidates_path", default=None, metavar="FILE",
               help="Write every candidate's figures (kind 'candidates') to FILE.")
-@output_option(help_text="Local-model Parquet file ('-': stdout, refused on a terminal).")
+@output_option(help_text="Local-model Parquet file ('-': stdout, refused on a terminal); "
+                         "a folder for a batch.")
+@click.option("--by-folder", is_flag=True,
+              help="In a batch, fit each folder's files on their own (one engine each), into "
+                   "-o DIR/FOLDER/OP-PATH.parquet.")
+@jobs_options
 @handle_errors
 def command(
-    data: tuple[str, ...], op: str, path: str, ny: str, nu: str, delay: str,
+    data: tuple[str, ...], op: str, path: list[str], ny: str, nu: str, delay: str,
     val_fraction: float | None, val_path: str | None, rel_tol: float | None, method: str,
     fixed_range: bool, no_prefilter: bool, candidates_path: str | None, output: str,
+    by_folder: bool, jobs: int, scheduler: str | None,
 ) -> None:
     """Fit the local ARX model of one path at one operating point from preprocessed DATA.
 
@@ -78,66 +100,95 @@ def command(
     candidates table marks the new rows), unless --fixed-range. The command is seen through
     the same anti-alias filter as the measured output (--no-prefilter: not). The offset c
     follows from the steady state (Eq. 10). See docs/identification.md.
+
+    A batch (--op or --path a list or 'all') fits every (op, path) that DATA holds, each
+    from the files that hold it, and writes DIR/OP-PATH.parquet (and, with --candidates
+    DIR2, DIR2/OP-PATH.parquet, or DIR/OP-PATH.candidates.parquet when DIR2 is DIR); --jobs
+    N runs the fits on N local processes, --scheduler on Dask (docs/scaling.md). A failed
+    fit does not stop the others.
     """
     if val_path is not None and val_fraction is not None:
         raise click.UsageError("give either --val FILE or --val-fraction F, not both")
     ranges = {
         "ny": _span(ny, "--ny", 1), "nu": _span(nu, "--nu", 1), "d": _span(delay, "--delay", 0),
     }
+    from ..tasks import FitSearch
+
+    search = FitSearch(val_fraction=val_fraction, rel_tol=rel_tol, method=method,
+                       widen=not fixed_range, prefilter=not no_prefilter, **ranges)
+    if op == "all" or "," in op or len(path) > 1:
+        if val_path is not None:
+            raise click.UsageError("--val takes one experiment; a batch validates on "
+                                   "--val-fraction of each record")
+        _fit_batch(data, op, path, search, output, candidates_path, by_folder, jobs, scheduler)
+        return
+    if by_folder:
+        raise click.UsageError("--by-folder is for a batch: give --op all or a list")
     check_outputs({"-o": output, "--candidates": candidates_path}, inputs=(*data, val_path))
 
-    from ..arx import DEFAULT_REL_TOL
-    from ..files import display_name, read_table, write_table
-    from ..fit import experiment_from_table, fit_local_model
-    from ..modelfiles import write_local_models
+    from ..tasks import fit_files
 
-    experiments = [experiment_from_table(read_table(p, kind="signals", min_rows=1), op=op,
-                                         path=path) for p in data]
-    val = None
-    if val_path is not None:
-        val = [experiment_from_table(read_table(val_path, kind="signals", min_rows=1), op=op,
-                                     path=path)]
-    fraction = 0.3 if val_fraction is None else val_fraction
-
-    tol = DEFAULT_REL_TOL if rel_tol is None else rel_tol
-    result = fit_local_model(experiments, val=val, val_fraction=fraction, rel_tol=tol,
-                             method=method, widen=not fixed_range, prefilter=not no_prefilter,
-                             **ranges)
-    m = result.model
-    searched = result.search.ranges.as_dict()
-    search = {
-        "ny": searched["ny"], "nu": searched["nu"], "d": searched["d"],
-        "requested": {k: list(v) for k, v in ranges.items()},
-        "widened": result.search.widened, "edges": dict(result.search.edges),
-        "rel_tol": tol, "val_fraction": None if val is not None else fraction,
-        "method": method, "prefilter": not no_prefilter,
-    }
-    meta = {
-        "sample_time": m.sample_time, "sources": list(data), "validation": val_path,
-        "search": search,
-    }
-    if candidates_path is not None:
-        write_table(result.candidates, candidates_path, kind="candidates",
-                    meta={**meta, "op": op, "path": path})
-    write_local_models([m], output, **meta)
-
-    q = m.quality
-    n_cand = len(result.candidates)
-    n_unstable = int((~result.candidates["stable"]).sum())
-    info(
-        f"{op}/{path}: chose ny={m.ny}, nu={m.nu}, d={m.d} of {n_cand} candidates "
-        f"({n_unstable} unstable); ssr_sim={q['ssr_sim']:.6g}, fit={q['fit_percent']:.1f} %, "
-        f"n_est={q['n_est']}, n_val={q['n_val']}, max pole {m.max_pole_modulus:.3f}, "
-        f"cond {q['cond']:.3g}"
-    )
-    info(f"  residuals (validation, 99 %): whiteness {_verdict(q['resid_white'])}, "
-         f"input cross-correlation {_verdict(q['resid_independent'])}")
-    info(f"  a = [{', '.join(f'{x:.5g}' for x in m.a)}]")
-    info(f"  b = [{', '.join(f'{x:.5g}' for x in m.b)}]   c = {m.c:.6g}")
-    info(f"-> {display_name(output, output=True)}"
-         + (f" (candidates: {display_name(candidates_path, output=True)})"
-            if candidates_path else ""))
+    for line in fit_files(data, op=op, path=path[0], output=output, search=search,
+                          val_path=val_path, candidates=candidates_path):
+        info(line)
 
 
-def _verdict(passed: bool) -> str:
-    return "pass" if passed else "FAIL"
+def _fit_batch(data, op, paths, search, output, candidates_dir, by_folder, jobs,
+               scheduler) -> None:
+    """One task per (folder, op, path) found in DATA, each with the files that hold it."""
+    import os
+
+    from ..batch import Task, raise_failures, run_batch
+    from ..tasks import experiment_keys, fit_files, model_file_name
+
+    if output == "-":
+        raise click.UsageError("a batch writes one file per (op, path): give -o DIR")
+    holders: dict[tuple[str, str, str], list[str]] = {}
+    folders: dict[str, str] = {}
+    for name in data:
+        folder = ""
+        if by_folder:
+            parent = os.path.dirname(os.path.abspath(name))
+            folder = os.path.basename(parent)
+            if folders.setdefault(folder, parent) != parent:
+                raise click.UsageError(
+                    f"--by-folder: two folders are named {folder!r} ({folders[folder]} and "
+                    f"{parent}); give each engine's folder its own name"
+                )
+        for key in experiment_keys(name):
+            o, p = key.split("/", 1)
+            holders.setdefault((folder, o, p), []).append(name)
+    wanted_ops = None if op == "all" else [x.strip() for x in op.split(",") if x.strip()]
+    for f in sorted(folders) or [""]:
+        for o in wanted_ops or []:
+            for p in paths:
+                if (f, o, p) not in holders:
+                    raise click.ClickException(
+                        f"no file of DATA{f' in {f}' if f else ''} holds the {o}/{p} "
+                        "experiment; drop it from --op / --path or add its file"
+                    )
+    ops = wanted_ops or list(dict.fromkeys(o for _, o, _ in holders))
+    keys = sorted((k for k in holders if k[1] in ops and k[2] in paths),
+                  key=lambda k: (k[0], ops.index(k[1]), paths.index(k[2])))
+    targets = {os.path.join(d, f) for f, _, _ in keys for d in (output, candidates_dir) if d}
+    for folder in sorted(targets):
+        os.makedirs(folder, exist_ok=True)
+    # candidates beside the models are OP-PATH.candidates.parquet, in a folder of their own
+    # OP-PATH.parquet
+    same = candidates_dir is not None and os.path.abspath(candidates_dir) == os.path.abspath(output)
+    suffix = ".candidates" if same else ""
+    tasks = [
+        Task(label="/".join(x for x in (f, o, p) if x), func=fit_files, kwargs={
+            "sources": holders[(f, o, p)], "op": o, "path": p, "search": search,
+            "output": os.path.join(output, f, model_file_name(o, p)),
+            "candidates": None if candidates_dir is None
+            else os.path.join(candidates_dir, f, model_file_name(o, p, suffix)),
+        })
+        for f, o, p in keys
+    ]
+    where = f"Dask ({scheduler})" if scheduler else f"{min(jobs, len(tasks))} process(es)"
+    info(f"fit: {len(tasks)} local models on {where}")
+    outcomes = run_batch(tasks, jobs=jobs, scheduler=scheduler, progress=show_outcome)
+    done = sum(o.ok for o in outcomes)
+    info(f"fit: {done} of {len(outcomes)} models -> {output}")
+    raise_failures(outcomes, "fits")

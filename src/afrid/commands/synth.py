@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import click
 
+from ._batch import jobs_options, show_outcome
 from ._common import (
     Number,
     check_outputs,
@@ -34,6 +35,7 @@ _EXAMPLE = examples(
     "afrid synth --drive --open-loop --fuel-trim-prbs 3 --seed 2 -o drive.csv",
     "afrid synth --drive --film --format parquet -o drive.parquet",
     "afrid import drive.mlg --keep MAP,Gego,DFCO -o drive.signals.parquet",
+    "afrid synth --fleet 2 --op OP1 --seed 1 --jobs 2 -o fleet",
 )
 
 #: --drive output formats; the text ones may go to a terminal
@@ -102,7 +104,8 @@ def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quir
 @model_option("Network file run as the true engine.",
               show_default="the published model with all nine fuel-path models (docs/bench.md)")
 @click.option("--op", default=None,
-              help="Operating point of the model (e.g. OP1); needed without --drive.")
+              help="Operating point of the model (e.g. OP1); needed without --drive; with "
+                   "--fleet the points made (OP1,OP9), all nine if not given.")
 @click.option("--path", type=click.Choice(["air", "fuel"]), default=None,
               show_default="from the excitation's column (tr: air, fp: fuel)",
               help="Path excited.")
@@ -132,7 +135,17 @@ def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quir
               show_default="the excitation's metadata, else 2")
 @click.option("--revs-per-cycle", type=click.IntRange(min=1), default=None,
               show_default="the excitation's metadata, else 2")
-@click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Noise seed (with --fleet: the fleet's seed).")
+@click.option("--fleet", type=click.IntRange(1), default=None, metavar="N",
+              help="Make N virtual engines instead: the published engine with every local "
+                   "model perturbed (--gain-spread, --tc-spread), each with the campaign's 18 "
+                   "estimation experiments, one folder each in -o DIR (docs/scaling.md).")
+@click.option("--gain-spread", type=Number(0.0, maximum=0.9), default=None, metavar="G",
+              show_default="0.10", help="With --fleet: static gains uniform within +-G.")
+@click.option("--tc-spread", type=Number(0.0, maximum=0.9), default=None, metavar="T",
+              show_default="0.20", help="With --fleet: time constants uniform within +-T.")
+@jobs_options
 @click.option("--drive", is_flag=True,
               help="The virtual car: drive a cycle through an ECU and log it (docs/car.md).")
 @click.option("--cycle", "cycle_path", default=None, metavar="FILE",
@@ -164,7 +177,7 @@ def _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quir
 def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_maf, noise_ne,
             ripple_lambda, ripple_bank, pulsation_maf, cylinders, banks, revs_per_cycle, seed,
             drive, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt, truth,
-            max_samples, output):
+            max_samples, fleet, gain_spread, tc_spread, jobs, scheduler, output):
     """Virtual engine test bench: run a network model as the true engine at one operating point.
 
     Constant speed, the excited input from EXC (held between its samples), the other input
@@ -175,7 +188,16 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
     cycle by a speed-density ECU (VE table with a known error, acceleration enrichment, fuel
     cut, closed-loop PI), logged at about 15 Hz as TunerStudio does (.mlg v2, .msl, .csv with
     their quirks), the engine's local models at every grid point in the truth metadata.
+
+    With --fleet N: N engines into -o DIR (DIR/engine-NNN/network.parquet and its
+    OPk-PATH.parquet experiments, preprocessed), one task each (--jobs, --scheduler).
     """
+    if fleet is not None:
+        ops = None if op is None else [x.strip() for x in op.split(",") if x.strip()]
+        _fleet(fleet, ops, seed, gain_spread, tc_spread, jobs, scheduler, output)
+        return
+    if gain_spread is not None or tc_spread is not None:
+        raise click.UsageError("--gain-spread and --tc-spread go with --fleet")
     if drive:
         _drive(model_path, cycle_path, open_loop, fuel_trim, film, ve_error, no_quirks, fmt,
                truth, seed, max_samples, output)
@@ -222,3 +244,18 @@ def command(model_path, op, path, excitation, rate, hold, noise_lambda, noise_ma
     )
     info(f"{len(run.frame)} rows at {config.rate:g} Hz -> {display_name(output, output=True)}")
     write_table(run.frame, output, kind="signals", meta=run.meta)
+
+
+def _fleet(count, ops, seed, gain_spread, tc_spread, jobs, scheduler, output) -> None:
+    from ..batch import raise_failures, run_batch
+    from ..fleet import GAIN_SPREAD, TC_SPREAD, fleet_tasks
+
+    if output == "-":
+        raise click.UsageError("a fleet is a folder per engine: give -o DIR")
+    g = GAIN_SPREAD if gain_spread is None else gain_spread
+    t = TC_SPREAD if tc_spread is None else tc_spread
+    info(f"fleet: {count} engines, gains +-{100 * g:g} %, time constants +-{100 * t:g} %, "
+         f"seed {seed} -> {output}")
+    tasks = fleet_tasks(output, count, seed=seed, gain_spread=g, tc_spread=t, ops=ops)
+    outcomes = run_batch(tasks, jobs=jobs, scheduler=scheduler, progress=show_outcome)
+    raise_failures(outcomes, "engines")

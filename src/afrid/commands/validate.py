@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ._batch import jobs_options, show_outcome
 from ._common import (
     check_outputs,
     echo_json,
@@ -22,6 +23,8 @@ _EXAMPLES = examples(
     "    --plot plots -o metrics.parquet",
     "afrid validate --model out/network-local.parquet sample_data/validation/OP1-air.parquet \\",
     "    --series series.parquet --json -o metrics-local.parquet",
+    "afrid validate --model out/network.parquet sample_data/validation/*.parquet --jobs 2 \\",
+    "    -o metrics.parquet",
 )
 
 
@@ -34,24 +37,29 @@ _EXAMPLES = examples(
 @json_option("the metrics")
 @click.option("--series", default=None, metavar="FILE",
               help="Also write the measured and simulated series of every experiment.")
+@jobs_options
 @handle_errors
-def command(model_path, data_paths, output, plot_dir, as_json, series) -> None:
+def command(model_path, data_paths, output, plot_dir, as_json, series, jobs, scheduler) -> None:
     """Simulate each experiment with its measured inputs (the other path at its steady
     mass) and compare with the measured lambda: n, rmse, fit_percent, max_abs_error, bias.
-    The table goes to stderr, the metrics to -o.
+    The table goes to stderr, the metrics to -o. With --jobs N (or --scheduler,
+    docs/scaling.md) the files are validated in parallel, each task reading the network and
+    its file; a file that fails does not stop the others.
     """
     check_outputs({"-o": output, "--series": series, "--json": "-" if as_json else None},
                   inputs=(model_path, *data_paths), plot_dir=plot_dir)
     import pandas as pd
 
-    from ..files import read_table, write_table
-    from ..modelfiles import read_network
-    from ..validate import format_metrics, metrics_frame, validate_table
+    from ..batch import Task, raise_failures, run_batch
+    from ..files import write_table
+    from ..tasks import validate_file
+    from ..validate import format_metrics, metrics_frame
 
-    net = read_network(model_path)
-    results = []
-    for path in data_paths:
-        results.extend(validate_table(net, read_table(path, kind="signals", min_rows=1)))
+    tasks = [Task(label=path, func=validate_file, kwargs={"model": model_path, "data": path})
+             for path in data_paths]
+    outcomes = run_batch(tasks, jobs=jobs, scheduler=scheduler, progress=show_outcome)
+    raise_failures(outcomes, "validations")
+    results = [r for o in outcomes for r in o.value]
     frame = metrics_frame(results)
     info(format_metrics(frame))
     meta = {"model": model_path, "data": list(data_paths)}
