@@ -17,7 +17,8 @@ from afrid.errors import BatchError, DataError
 from afrid.files import read_table, write_table
 from afrid.tasks import experiment_keys
 
-DATA = Path(__file__).resolve().parents[1] / "sample_data"
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "sample_data"
 # a small search keeps the batch tests fast; the campaign runs the default one
 SEARCH = ["--ny", "1:2", "--nu", "1:2", "--delay", "0:3"]
 
@@ -168,3 +169,19 @@ def test_validate_names_the_file_that_failed(tmp_path):
     assert result.exit_code == 1
     assert "1 of 2 validations failed" in result.stderr
     assert "missing.parquet: no such file" in result.stderr
+
+
+def test_import_each_writes_the_single_imports(tmp_path):
+    logs = [str(ROOT / "tests" / "data" / "mlg" / f"{n}.mlg") for n in ("short", "markers")]
+    out = tmp_path / "logs"
+    result = CliRunner().invoke(main, ["import", *logs, "--each", "--jobs", "2", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "import: 2 of 2 logs" in result.stderr
+    for log in logs:
+        single = tmp_path / "single.parquet"
+        assert CliRunner().invoke(main, ["import", log, "-o", str(single)]).exit_code == 0
+        assert (out / f"{Path(log).stem}.parquet").read_bytes() == single.read_bytes()
+    bad = CliRunner().invoke(main, ["import", logs[0], str(tmp_path / "none.mlg"), "--each",
+                                    "-o", str(tmp_path / "b")])
+    assert bad.exit_code == 1
+    assert "1 of 2 imports failed" in bad.stderr and "none.mlg" in bad.stderr

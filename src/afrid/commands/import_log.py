@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ._batch import jobs_options, show_outcome
 from ._common import Number, check_outputs, examples, handle_errors, info, output_option
 
 __all__ = ["command"]
@@ -12,10 +13,12 @@ _EXAMPLE = examples(
     "afrid import tests/data/mlg/short.mlg --keep MAP,Gego,CLT -o drive.parquet",
     "afrid import tests/data/mlg/short.mlg --map fp=PW --rate 20 -o run.parquet",
     "afrid import tests/data/mlg/short.mlg --keep all > drive-all.parquet",
+    "afrid import tests/data/mlg/short.mlg tests/data/mlg/markers.mlg --each --jobs 2 -o logs",
 )
 
 
-def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
+def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment,
+            echo=info):
     from ..files import display_name, write_batches
     from ..logs import parse_mapping, read_log, to_signals
 
@@ -27,7 +30,7 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
     raw = []
     for path in logs:
         log = read_log(path)
-        info(
+        echo(
             f"{log.source}: {log.format}"
             f"{'' if log.version is None else f' v{log.version}'}, {log.n_records} records, "
             f"{len(log.channels)} channels, {len(log.markers)} markers"
@@ -43,7 +46,7 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
         segs = entry["segments"]
         running = [s for s in segs if s["reason"] == "running"]
         held = sum(s["end"] - s["start"] for s in running)
-        info(
+        echo(
             f"{entry['source']}: mapping "
             + ", ".join(f"{k}<-{v}" for k, v in entry["mapping"].items())
             + f"; {len(running)} running segment(s), {held:.1f} s usable; "
@@ -53,9 +56,16 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
             )
         )
     rate_text = f"rate {meta['rate']:.6g} Hz" if meta["rate"] else "no rate (too few records)"
-    info(f"{rate_text}, {len(table)} rows -> {display_name(output, output=True)}")
+    echo(f"{rate_text}, {len(table)} rows -> {display_name(output, output=True)}")
     # row group by row group: a --keep all of a 1 GB log never holds the whole table
     write_batches(table.batches(), output, kind="signals", meta=meta)
+
+
+def _import_one(log, output, **options) -> list[str]:
+    """One log to its own table (the task of ``--each``): the progress lines it made."""
+    lines: list[str] = []
+    _import((log,), output, echo=lines.append, **options)
+    return lines
 
 
 @click.command("import", epilog=_EXAMPLE)
@@ -80,8 +90,13 @@ def _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
               help="Below this engine speed the engine counts as off.")
 @click.option("--min-segment", type=Number(0.0), default=1.0, show_default=True, metavar="S",
               help="Running stretches shorter than this get no segment number.")
+@click.option("--each", is_flag=True,
+              help="One table per log into -o DIR (DIR/NAME.parquet), as a batch: --jobs, "
+                   "--scheduler (docs/scaling.md); a log that fails does not stop the others.")
+@jobs_options
 @handle_errors
-def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment):
+def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment, each,
+            jobs, scheduler):
     """Import MegaLogViewer (.mlg) / TunerStudio (.msl, .csv) ECU logs and ASAM MDF bench
     files (.mf4, .mdf, .dat) as a signal table.
 
@@ -92,4 +107,35 @@ def command(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min
     clock reset, repeated stamps: one warning each) go into the file's metadata. Progress
     goes to stderr.
     """
-    _import(logs, output, mapping, keep, afr_stoich, rate, max_gap, min_rpm, min_segment)
+    options = {"mapping": mapping, "keep": keep, "afr_stoich": afr_stoich, "rate": rate,
+               "max_gap": max_gap, "min_rpm": min_rpm, "min_segment": min_segment}
+    if each:
+        _import_each(logs, output, options, jobs, scheduler)
+        return
+    _import(logs, output, **options)
+
+
+def _import_each(logs, output, options, jobs, scheduler) -> None:
+    import os
+
+    from ..batch import Task, raise_failures, run_batch
+    from ..logs import parse_mapping
+
+    if output == "-":
+        raise click.UsageError("--each writes one table per log: give -o DIR")
+    try:
+        parse_mapping(options["mapping"])
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--map") from None
+    names = [os.path.splitext(os.path.basename(p))[0] for p in logs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise click.UsageError(f"--each: logs share the name {twice[0]!r}; one table each "
+                               "needs distinct names")
+    os.makedirs(output, exist_ok=True)
+    tasks = [Task(label=log, func=_import_one, kwargs={
+        "log": log, "output": os.path.join(output, f"{name}.parquet"), **options})
+        for log, name in zip(logs, names, strict=True)]
+    outcomes = run_batch(tasks, jobs=jobs, scheduler=scheduler, progress=show_outcome)
+    info(f"import: {sum(o.ok for o in outcomes)} of {len(outcomes)} logs -> {output}")
+    raise_failures(outcomes, "imports")

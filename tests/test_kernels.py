@@ -1,0 +1,66 @@
+"""The compiled kernels against the numpy path and each other, on records long enough to use
+them (the numpy path and the per-sample loop of tests/test_simulate.py agree on short ones)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from afrid import _kernels, simulate
+from afrid.paper import bench_engine, published_network
+
+N = simulate.COMPILED_MIN + 1234  # crosses blocks and ends on a partial one
+
+
+def _inputs(n, seed=5):
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    ne = 1500 + 500 * np.sin(k / 5000) + rng.normal(0, 20, n)
+    tr = 6.5 + 2.5 * np.sin(k / 700) + rng.normal(0, 0.3, n)
+    fp = 4.0 + 0.4 * np.sign(np.sin(k / 37))
+    return ne, tr, fp
+
+
+def _numpy_path(path, u, ne, tr, delta):
+    """simulate_path with the compiled kernel switched off (the short-record arithmetic)."""
+    weights = simulate.path_weights(path, ne, tr, delta)
+    return simulate.simulate_path(path, u, ne, tr, delta, weights=weights)
+
+
+def _kernel_variants():
+    out = [("numba", _kernels.path_recursion)]
+    try:
+        from afrid import _ckernel
+    except ImportError:
+        return out
+    return [("C", _ckernel.path_recursion), *out]
+
+
+@pytest.mark.parametrize("net", [published_network(), bench_engine()], ids=["paper", "bench"])
+@pytest.mark.parametrize(("name", "kernel"), _kernel_variants(), ids=lambda v: str(v)[:5])
+def test_compiled_kernels_equal_the_numpy_path(net, name, kernel):
+    ne, tr, fp = _inputs(N)
+    for pnet, u in ((net.air, tr), (net.fuel, fp)):
+        reference = _numpy_path(pnet, u, ne, tr, net.delta)
+        theta = np.ascontiguousarray(np.hstack([
+            pnet.stacked()[2][:, None], pnet.stacked()[0], pnet.stacked()[1],
+            np.ones((len(pnet.models), 1))]))
+        y = np.empty(N)
+        trd = np.ascontiguousarray(simulate.delayed(tr, net.delta))
+        kernel(np.ascontiguousarray(ne), trd, np.ascontiguousarray(u),
+               *simulate._validity_arrays(pnet), theta, pnet.stacked()[0].shape[1], y)
+        # the same arithmetic up to the order of sums and the exponential (2 ulp)
+        np.testing.assert_allclose(y, reference, rtol=1e-12, err_msg=name)
+
+
+def test_simulate_uses_the_compiled_kernel_for_long_records():
+    net = published_network()
+    ne, tr, fp = _inputs(N)
+    sim = simulate.simulate(net, ne, tr, fp)
+    np.testing.assert_allclose(sim.ma_s, _numpy_path(net.air, tr, ne, tr, net.delta), rtol=1e-12)
+
+
+def test_the_kernel_exponential_is_within_two_ulp():
+    x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
+    got = _kernels.exp_nonpositive(x)
+    np.testing.assert_allclose(got, np.exp(x), rtol=5e-16, atol=0)
