@@ -44,7 +44,7 @@ def main() -> None:
                                          "--op", "OP1", "--path", "air", "--ny", "2", "--nu",
                                          "2", "--delay", "2", "-o", f"{tmp}/m.parquet"],
             "afrid model paper": [*afrid, "model", "paper", "-o", f"{tmp}/p.parquet"],
-            "afrid inspect": [*afrid, "inspect", net],
+            "afrid inspect": [*afrid, "inspect", "--model", net],
         }
         timings = time_command(*commands.values(), runs=7)
     floor = timings[0]
