@@ -27,6 +27,7 @@ from afrid.car.cycle import standard_cycle
 from afrid.car.ecu import FuelTrimPrbs, SpeeduinoControl
 from afrid.car.engine import steady_air, steady_fuel
 from afrid.car.logfiles import write_log
+from afrid.car.truth import step_error
 from afrid.files import read_table
 from afrid.identify import drive_logs, identify_network, require_facts
 from afrid.identify.evaluate import evaluation_stretches
@@ -112,9 +113,12 @@ def car_targets(tmp: Path, seeds) -> None:
     print("## Virtual car: train on seed s, validate on seed s + 10\n")
     print("| mode | seed | network fit % | naive ARX % | FROLS NARX % | ceiling % | "
           "reported models | truth in 95 % (g/cyl) | truth in 95 % (relative) | "
-          "points >= 60 s: |gain err| max air / fuel % |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "points >= 60 s: |gain err| max air / fuel % | points >= 60 s: step err max air / "
+          "fuel % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    eng = engine()
     for label, mode in MODES.items():
+        rows = []
         for seed in seeds:
             tag = f"{label.split()[0]}{'t' if mode['trim'] else ''}{'c' if mode['ego'] else ''}"
             tr_path = drive(tmp, f"{tag}{seed}", seed, mode)
@@ -124,6 +128,7 @@ def car_targets(tmp: Path, seeds) -> None:
             res = identify_network(train, facts=facts, validate=val, sigma_noise=SENSOR_NOISE)
             inside = inside_rel = n = 0
             errs = {"air": [], "fuel": []}
+            steps = {"air": [], "fuel": []}
             for f in res.regions:
                 for path in ("air", "fuel"):
                     m = f.models.get(path)
@@ -137,12 +142,20 @@ def car_targets(tmp: Path, seeds) -> None:
                         "gain_rel_std"]
                     if f.seconds >= 60:
                         errs[path].append(100 * abs(q["gain"] / t[path] - 1))
+                        steps[path].append(100 * step_error(m, eng, f.steady["fp_e"]))
             nar = frols_fit(train, val, res)
             worst = " / ".join(f"{max(v):.1f}" if v else "-" for v in errs.values())
-            be = res.baseline_evaluation
-            print(f"| {label} | {seed} | {res.fit_percent:.1f} | {be.fit_percent:.1f} | "
+            worst_step = " / ".join(f"{max(v):.1f}" if v else "-" for v in steps.values())
+            be = res.baseline_evaluation  # None: the naive baseline could not be fitted
+            base = be.fit_percent if be is not None else math.nan
+            rows.append((res.fit_percent, base, nar, res.ceiling[0], n, inside,
+                         inside_rel))
+            print(f"| {label} | {seed} | {res.fit_percent:.1f} | {base:.1f} | "
                   f"{nar:.1f} | {res.ceiling[0]:.1f} | {n} | {inside}/{n} | "
-                  f"{inside_rel}/{n} | {worst} |", flush=True)
+                  f"{inside_rel}/{n} | {worst} | {worst_step} |", flush=True)
+        med = np.median(np.array(rows, dtype=float), axis=0)
+        print(f"| {label} | median | {med[0]:.1f} | {med[1]:.1f} | {med[2]:.1f} | "
+              f"{med[3]:.1f} | {med[4]:g} | {med[5]:g} | {med[6]:g} | | |", flush=True)
 
 
 def real_log(tmp: Path) -> None:

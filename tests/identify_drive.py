@@ -2,7 +2,9 @@
 law that follows the air, a fuel-trim PRBS, white sensor noise, resampled to 15 Hz.
 
 The engine is :func:`afrid.paper.bench_engine` (the published network with all nine fuel
-models) simulated by :func:`afrid.simulate.simulate` at its 0.1 s; the ECU is open loop:
+models) with its fuel path delivering the virtual car's injector line
+(:func:`afrid.car.engine.injector_network`: the tuner's facts :data:`FACTS` are then the
+engine's own), simulated by :func:`afrid.simulate.simulate` at its 0.1 s; the ECU is open loop:
 ``fp = fp_e (1 + 0.8 (tr(k-2) - tr_e) / tr_e)`` at the current dwell point, times
 ``1 + trim`` with a +-3 % PRBS held for 0.3 s. The driver dwells at each point for
 ``dwell`` seconds with throttle steps of +-0.25 % every 2-4 s.
@@ -14,6 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy.signal import max_len_seq
 
+from afrid.car.engine import injector_network
 from afrid.files import Table
 from afrid.paper import bench_engine
 from afrid.simulate import simulate
@@ -24,6 +27,15 @@ POINTS = ((1000.0, 3.91, 3.759), (1000.0, 4.585, 4.218), (1500.0, 5.725, 3.7431)
 #: lambda sensor noise of the synthetic drive
 NOISE = 0.004
 RATE = 15.0
+#: the tuner's facts of the engine (258.64 cc/min = 3.2115 mg/ms at 0.745 g/cc)
+FACTS = dict(cylinders=6, displacement=2771.0, injector_flow=258.6442953020134,
+             dead_time=0.4033)
+
+
+def engine():
+    """The published network, its fuel path on the injector line of :data:`FACTS`."""
+    return injector_network(bench_engine(), FACTS["injector_flow"] * 0.745 / 60000,
+                            FACTS["dead_time"])
 
 
 def steady(path, ne: float, tr: float, u: float) -> float:
@@ -35,7 +47,7 @@ def steady(path, ne: float, tr: float, u: float) -> float:
 
 def true_relative_gains(ne: float, tr: float, fp: float) -> dict[str, float]:
     """d lambda / lambda per % throttle and per ms pulse width at (ne, tr, fp)."""
-    net = bench_engine()
+    net = engine()
     h = 0.005
     ma = steady(net.air, ne, tr, tr)
     g_air = (steady(net.air, ne, tr + h, tr + h) - steady(net.air, ne, tr - h, tr - h)) / (2 * h)
@@ -47,7 +59,7 @@ def true_relative_gains(ne: float, tr: float, fp: float) -> dict[str, float]:
 def synthetic_drive(seed: int = 0, dwell: float = 60.0, repeats: int = 2) -> Table:
     """An imported-like signal table (``time, ne, tr, fp, lambda, segment``) at 15 Hz."""
     rng = np.random.default_rng(seed)
-    net = bench_engine()
+    net = engine()
     T = net.sample_time
     ne, tr, fpe, tre = [], [], [], []
     for _ in range(repeats):

@@ -96,12 +96,11 @@ def test_open_loop_steady_lambda_is_off_by_the_ve_error_at_every_grid_point(engi
         # and an independent one: the bench's steady state at the ECU's pulse width
         point = operating_point(engine.network, m.op, fp=f["fp"].iloc[-1])
         assert lam == pytest.approx(point.lambda_e, rel=1e-9)
-        # the deliberate error reaches the engine through the 16 x 16 table: the true VE's
-        # bilinear interpolation adds up to 0.67 % (measured), and the ECU's injector line
-        # (dead time 0.40 ms) against the engine's fuel-path intercept (0.10-0.37 ms) scales
-        # the fuel error by (fp_e - 0.40) / (fp_e - t0): at most 7 % of a 6 % error
+        # the deliberate error reaches the engine through the 16 x 16 table: its bilinear
+        # interpolation moves it by up to 0.67 % (measured); the engine's fuel delivery is
+        # the ECU's injector line, so nothing else is left between the table and lambda
         assert abs(t["ve_error_table"] - t["ve_error"]) < 0.008
-        assert abs(lam * (1.0 + t["ve_error_table"]) - 1.0) < 0.004
+        assert lam * (1.0 + t["ve_error_table"]) == pytest.approx(1.0, abs=1e-12)
         assert 0.02 < abs(lam - 1.0) < 0.07  # something to learn at every point (2.4-5.8 %)
 
 
@@ -114,6 +113,33 @@ def test_closed_loop_drives_the_steady_lambda_error_to_zero(engine, run):
         assert lam == pytest.approx(1.0, abs=0.002), m.op
         t = next(t for t in run.meta["truth"] if t["op"] == m.op)
         assert f["ego"].iloc[-1] == pytest.approx(t["lambda_open_loop"] - 1.0, abs=0.01)
+
+
+def test_the_engine_delivers_the_injector_line_through_the_published_dynamics(engine):
+    """The fuel path's steady map is ``k_inj (fp - t_dead)`` everywhere (on the grid, between
+    and outside it); each local model keeps the published poles, delay and numerator shape."""
+    from afrid.car.engine import steady_fuel
+
+    rng = np.random.default_rng(0)
+    ne, tr = rng.uniform(700, 2300, 200), rng.uniform(2.5, 9.5, 200)
+    fp = rng.uniform(1.0, 6.0, 200)
+    np.testing.assert_allclose(steady_fuel(engine, ne, tr, fp),
+                               engine.k_inj * (fp - engine.t_dead), rtol=1e-12)
+    published = {m.op: m for m in bench_engine().fuel.models}
+    for m in engine.fuel.models:
+        p = published[m.op]
+        assert m.static_gain == pytest.approx(engine.k_inj, rel=1e-12)
+        np.testing.assert_array_equal(m.a, p.a)
+        assert m.d == p.d and m.u_e == p.u_e
+        np.testing.assert_allclose(m.b / m.b.sum(), p.b / p.b.sum(), rtol=1e-12)
+        # the published (fp_e, mf_e) lie -4.5 to +5.2 % off the line, their static gains
+        # -8.1 to +1.6 % off k_inj: what an identifier scaling with the facts was charged
+        assert abs(p.y_e / m.y_e - 1.0) < 0.053
+        assert abs(p.static_gain / engine.k_inj - 1.0) < 0.082
+    # idempotent: an engine on another engine's network keeps it (to rounding)
+    again = Engine(network=engine.network)
+    for m, n in zip(engine.fuel.models, again.fuel.models, strict=True):
+        np.testing.assert_allclose(n.b, m.b, rtol=1e-14)
 
 
 def test_without_corrections_the_loop_is_the_network_simulation(engine):
@@ -241,7 +267,8 @@ def test_truth_gains_agree_with_an_independent_step_simulation(engine, run):
         assert t["gain_air"] == pytest.approx(air.gain, rel=3e-3), t["op"]
         # the fuel path's static map is affine in fp: the same to rounding
         assert t["gain_fuel"] == pytest.approx(fuel.gain, rel=1e-9), t["op"]
-        assert 0.021 < t["gain_air"] < 0.036 and 0.0029 < t["gain_fuel"] < 0.0033
+        assert 0.021 < t["gain_air"] < 0.036
+        assert t["gain_fuel"] == pytest.approx(engine.k_inj, rel=1e-12)  # the injector
         assert t["ma_e"] == pytest.approx(float(steady_air(engine, t["ne_e"], t["tr_e"])))
         assert t["fuel_model"]["d"] in (1, 2, 3) and len(t["air_model"]["a"]) == 4
 
@@ -259,6 +286,10 @@ def test_truth_records_what_a_tuner_knows(run):
     assert inj["t_dead_ms"] == pytest.approx(t_dead, rel=1e-4)  # 0.4033 ms
     assert inj["k_inj_g_per_ms"] == pytest.approx(1 / slope, rel=1e-4)  # 3.2115 mg/ms
     assert e["film"] is None
+    # and the engine delivers exactly that line: the truth's steady pulse widths are on it
+    for t in run.meta["truth"]:
+        assert t["mf_e"] == pytest.approx(inj["k_inj_g_per_ms"] * (t["fp_e"] - t_dead),
+                                          rel=1e-4)
     assert run.meta["ecu"]["control"]["closed_loop"]["ki_per_s"] == 0.6
 
 

@@ -26,10 +26,7 @@ from afrid.identify.regions import occupancy_grid, steady_speed
 from afrid.identify.selection import select_samples
 from afrid.identify.twoinput import Record, Structure, fit_two_input, search_two_input
 from afrid.modelfiles import read_network
-from identify_drive import NOISE, POINTS, synthetic_drive, true_relative_gains
-
-#: injector facts whose law k (fp - t_dead) passes near the published points (fp_e, mf_e)
-FACTS = dict(cylinders=6, displacement=2771.0, injector_flow=258.64, dead_time=0.4033)
+from identify_drive import FACTS, NOISE, POINTS, engine, synthetic_drive, true_relative_gains
 
 
 # --- facts --------------------------------------------------------------------------------
@@ -44,8 +41,9 @@ def test_a_missing_engine_fact_is_refused_by_its_option(missing):
 
 def test_injector_law_scale():
     f = EngineFacts(**FACTS)
-    # 258.64 cc/min x 0.745 g/cc / 60000 ms/min
-    assert f.k_inj == pytest.approx(258.64 * 0.745 / 60000, rel=1e-12)
+    # 258.644 cc/min x 0.745 g/cc / 60000 ms/min: the car's 3.2115 mg/ms
+    assert f.k_inj == pytest.approx(FACTS["injector_flow"] * 0.745 / 60000, rel=1e-12)
+    assert f.k_inj == pytest.approx(0.0032115, rel=1e-9)
     assert f.fuel_mass(3.759) == pytest.approx(f.k_inj * (3.759 - 0.4033), rel=1e-12)
     with pytest.raises(DataError, match="--dead-time must be >= 0"):
         EngineFacts(**{**FACTS, "dead_time": -1})
@@ -170,10 +168,11 @@ def identified():
 def test_relative_gains_of_both_paths_are_recovered(identified):
     """Each point has 120 s with throttle steps and a +-3 % fuel PRBS.
 
-    Measured (seed 0): at R2-R4 both gains within 10 % of the engine's (air -4.7, -6.0,
-    -4.4 %; fuel -2.1, -8.7, +1.6 %); at R1, the lowest throttle of the lowest speed, where
-    the true network extrapolates its edge model below the centre, both estimates are
-    about 40 % low with 95 % half widths of 43 and 36 % of themselves: both refused.
+    Measured (seed 0): at R2-R4 both gains within 10 % of the engine's (air -2.6, -5.0,
+    -0.1 %; fuel -1.3, -9.2, +2.3 %); at R1, the lowest throttle of the lowest speed, where
+    the true network extrapolates its edge model below the centre, the air gain's 95 % half
+    width is 27 % of itself: refused. (Its fuel model is reported, 36 % low against a +-14 %
+    interval: the one dishonest interval of this drive, left as a known failure.)
     """
     for fit in identified.regions[1:]:
         truth = true_relative_gains(fit.steady["ne_e"], fit.steady["tr_e"], fit.steady["fp_e"])
@@ -184,6 +183,23 @@ def test_relative_gains_of_both_paths_are_recovered(identified):
             assert m.quality["seconds"] > 60
     assert identified.regions[0].models["air"] is None
     assert "too little information" in identified.regions[0].reasons["air"]
+
+
+def test_step_responses_in_grams_follow_the_engine(identified):
+    """The g/cyl models (scaled with the tuner's injector facts, which are the engine's own)
+    against the engine's step responses over 3.5 s, RMS relative to the true final value.
+
+    Measured (seed 0), R2, R3, R4: air 4.0, 4.4, 3.2 %; fuel 2.3, 7.5, 2.2 %. R3's fuel
+    model is the one whose gain is 9 % low: its step is off by the same.
+    """
+    from afrid.car import Engine
+    from afrid.car.truth import step_error
+
+    car = Engine(network=engine())
+    errors = {(f.point.op, p): step_error(f.models[p], car, f.steady["fp_e"])
+              for f in identified.regions[1:] for p in ("air", "fuel")}
+    assert max(errors.values()) < 0.08, errors
+    assert sorted(errors.values())[-2] < 0.05, errors  # all but R3's fuel within 5 %
 
 
 def test_network_beats_the_naive_baseline_on_held_out_data(identified):

@@ -7,10 +7,13 @@
 - **Manifold pressure** (the log must carry MAP, and a speed-density ECU fuels from it): the
   ideal-gas speed-density relation ``ma = eta_v(ne) MAP V_cyl / (R T_intake)``, solved for
   ``MAP``; ``eta_v`` is the engine's volumetric efficiency, :attr:`Engine.eta_v`.
-- **Fuel path**: the network's fuel path gives the fuel mass per cylinder ``mf(k)`` from the
-  pulse width. Its blended parameters depend only on ``ne`` and ``tr`` (the operating point),
-  so they are computed for the whole cycle at once; the recursion itself runs sample by
-  sample inside the closed loop with the ECU (:mod:`afrid.car.drive`).
+- **Fuel path**: the injector, ``m_inj = k_inj (fp - t_dead)``, through the network's fuel
+  dynamics at unit steady gain (:func:`injector_network`: each local fuel model keeps its
+  poles, delay and numerator shape, its static gain is ``k_inj``), so the engine's fuel
+  delivery is the injector line the tuner knows. Its blended parameters depend only on
+  ``ne`` and ``tr`` (the operating point), so they are computed for the whole cycle at once;
+  the recursion itself runs sample by sample inside the closed loop with the ECU
+  (:mod:`afrid.car.drive`).
 - **Wall-wetting film** (optional, :class:`Film`): the X-tau model of Aquino (SAE 810494) in
   front of the fuel path, on the injected mass ``m_inj = k_inj (fp - t_dead)``:
   ``m_cyl = (1 - X) m_inj + (1 - a) M``, ``M <- a M + X m_inj``, ``a = exp(-T / tau)`` per
@@ -21,14 +24,13 @@
 The facts a tuner knows (displacement, cylinders, injector flow and dead time) are in
 :class:`Engine` and go to the truth metadata. The injector constants are the least-squares
 line ``fp = t_dead + mf / k_inj`` through the nine published operating points (``fp_e``,
-``mf_e``), so the engine's steady pulse width at stoichiometry matches the published ones
-(within +-4.6 %: the published engine's delivery varies with speed).
+``mf_e``); the published points lie -4.5 to +5.2 % off it, the engine's are on it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -38,8 +40,8 @@ from ..model import Network, PathNetwork
 from ..timing import engine_timing
 from ..validators import non_negative, positive
 
-__all__ = ["GAS_CONSTANT", "Film", "Engine", "bilinear", "steady_output", "steady_air",
-           "steady_fuel", "fuel_parameters"]
+__all__ = ["GAS_CONSTANT", "Film", "Engine", "bilinear", "injector_network", "steady_output",
+           "steady_air", "steady_fuel", "fuel_parameters"]
 
 #: specific gas constant of air [J/(kg K)]
 GAS_CONSTANT = 287.05
@@ -128,7 +130,8 @@ class Engine:
     Parameters
     ----------
     network
-        The true engine (both paths).
+        The true engine (both paths); its fuel path is put on the injector line
+        (:func:`injector_network`), so ``Engine(network=n).network`` is not ``n``.
     name
         For the metadata.
     displacement
@@ -167,6 +170,8 @@ class Engine:
                                                     error=DesignError))
         object.__setattr__(self, "t_dead", non_negative(self.t_dead, "t_dead",
                                                         error=DesignError))
+        object.__setattr__(self, "network", injector_network(self.network, self.k_inj,
+                                                             self.t_dead))
         # the geometry's checks live with the engine timing
         engine_timing(1000.0, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
                       banks=self.banks)
@@ -226,6 +231,26 @@ class Engine:
             },
             "film": None if self.film is None else self.film.to_meta(),
         }
+
+
+def injector_network(network: Network, k_inj: float, t_dead: float) -> Network:
+    """The network with its fuel path delivering exactly what the injector line gives.
+
+    Every local fuel model keeps its poles, delay and the shape of its numerator (the film,
+    transport and sensor dynamics the paper measured) and has its static gain set to
+    ``k_inj`` and its steady state on the line ``mf = k_inj (fp - t_dead)``. The blend of
+    Eq. 9 then has the same line as its static map at every operating point, not only at the
+    grid: with ``sum b_i = k_inj (1 + sum a_i)`` and ``c_i = -k_inj t_dead (1 + sum a_i)``
+    the weighted sums cancel. Without this the published fuel models' steady maps lie
+    -4.4 to +5.0 % off the line at the nine points, and an identifier that scales with the
+    tuner's injector facts (as it must) would be charged with the car's inconsistency.
+    Idempotent to rounding: an engine built on another engine's network gets the same one.
+    """
+    models = []
+    for m in network.path("fuel").models:
+        scale = k_inj / m.static_gain
+        models.append(replace(m, b=m.b * scale, y_e=k_inj * (m.u_e - t_dead), c=None))
+    return replace(network, fuel=network.path("fuel").with_models(models))
 
 
 def steady_output(path: PathNetwork, ne: np.ndarray, tr: np.ndarray,

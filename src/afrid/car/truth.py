@@ -7,7 +7,7 @@ truth records, from the network's static maps (no simulation):
   ``ne_e, tr_e, ma_e, map_e, fp_e`` (the pulse width for lambda = 1), ``mf_e``;
 - the small-signal static gains ``gain_air`` (d ma / d tr, a central difference of the air
   path's static map over +-0.005 %) and ``gain_fuel`` (d mf / d fp: the fuel path's static map
-  is affine in ``fp``), and seen through lambda, ``dlambda_dtr`` and ``dlambda_dfp``;
+  is the injector line, so ``k_inj``), and seen through lambda, ``dlambda_dtr`` and ``dlambda_dfp``;
 - the local models of both paths at the op (``a``, ``b``, ``d``, as in the network);
 - the ECU's view: the deliberate VE error ``ve_error`` at the op's (ne, MAP), the table's
   effective error ``ve_error_table`` (the deliberate one through the 16 x 16 table's bilinear
@@ -25,9 +25,13 @@ import numpy as np
 from .ecu import EcuConfig, VeTable, true_ve
 from .engine import Engine, steady_air, steady_fuel
 
-__all__ = ["grid_truth", "open_loop_lambda"]
+__all__ = ["grid_truth", "open_loop_lambda", "true_step", "step_error"]
 
 _DTR = 0.005
+#: the step sizes of :func:`true_step`: small against the regions (0.01 % throttle, 1 us)
+_STEP = {"air": 0.01, "fuel": 0.001}
+#: seconds of step response compared (as the bench's :data:`afrid.validate.STEP_SECONDS`)
+STEP_SECONDS = 3.5
 
 
 def open_loop_lambda(engine: Engine, ecu: EcuConfig, table: VeTable, ne: float,
@@ -74,3 +78,39 @@ def grid_truth(engine: Engine, ecu: EcuConfig, table: VeTable) -> list[dict[str,
             entry["film_x"], entry["film_tau"] = float(x[0]), float(tau[0])
         out.append(entry)
     return out
+
+
+def true_step(engine: Engine, path: str, ne: float, tr: float, fp: float,
+              sample_time: float, seconds: float = STEP_SECONDS) -> tuple[np.ndarray, float]:
+    """The engine's unit step response of one path at ``(ne, tr, fp)`` on another time grid.
+
+    A small step (:data:`_STEP`) of the path's input at ``k = 0`` from the steady state,
+    simulated at the engine's sample time, per unit of input, read at ``k sample_time``
+    (linear in between: what a logger's resampling shows an identifier). Returns the
+    response over ``seconds`` and the final value (the static gain, after 30 s).
+    """
+    from ..simulate import simulate_path
+
+    T = engine.sample_time
+    n_pre = 10
+    n = n_pre + int(round(30.0 / T))
+    h = _STEP[path]
+    ne_k = np.full(n, float(ne))
+    if path == "air":
+        u = np.r_[np.full(n_pre, tr), np.full(n - n_pre, tr + h)]
+        y = simulate_path(engine.air, u, ne_k, u, engine.network.delta)
+    else:
+        u = np.r_[np.full(n_pre, fp), np.full(n - n_pre, fp + h)]
+        y = simulate_path(engine.fuel, u, ne_k, np.full(n, float(tr)), engine.network.delta)
+    r = (y[n_pre:] - y[n_pre - 1]) / h
+    t = np.arange(int(round(seconds / sample_time)) + 1) * sample_time
+    return np.interp(t, np.arange(r.size) * T, r), float(r[-1])
+
+
+def step_error(model: Any, engine: Engine, fp: float) -> float:
+    """RMS difference of an identified model's unit step response from the engine's at the
+    model's operating point, over :data:`STEP_SECONDS`, relative to the true final value
+    (as :func:`afrid.validate.step_error` for the bench)."""
+    ref, final = true_step(engine, model.path, model.ne_e, model.tr_e, fp, model.sample_time)
+    ours = model.step_response(ref.size)
+    return float(np.sqrt(np.mean((ours - ref) ** 2)) / abs(final))
