@@ -7,7 +7,10 @@ the figures in docs/drive-logs.md were measured), imported with `afrid import --
 identified on one seed and validated on another. Baselines on the same data: the naive
 global two-input ARX of afrid.identify.evaluate, and sysidentpy's polynomial NARX (FROLS,
 degree 2, the `bench` extra) on the same inputs (PW and MAP), both free-run on the same
-held-out stretches. `--speed`: the real log and the 1-hour speed test only.
+held-out stretches. Against the car's truth: each reported gain's 95 % interval, and at the
+points the drive visits 60 s or more the gain error and the step error (RMS over 3.5 s
+relative to the true final value, afrid.car.truth.step_error). `--speed`: the real log and
+the 1-hour speed test only.
 """
 
 from __future__ import annotations
@@ -113,9 +116,9 @@ def car_targets(tmp: Path, seeds) -> None:
     print("## Virtual car: train on seed s, validate on seed s + 10\n")
     print("| mode | seed | network fit % | naive ARX % | FROLS NARX % | ceiling % | "
           "reported models | truth in 95 % (g/cyl) | truth in 95 % (relative) | "
-          "points >= 60 s: |gain err| max air / fuel % | points >= 60 s: step err max air / "
-          "fuel % |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "points >= 60 s: truth in 95 % | points >= 60 s: |gain err| max air / fuel % | "
+          "points >= 60 s: step err max air / fuel % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     eng = engine()
     for label, mode in MODES.items():
         rows = []
@@ -126,7 +129,7 @@ def car_targets(tmp: Path, seeds) -> None:
             train = drive_logs(read_table(tr_path))
             val = drive_logs(read_table(va_path))
             res = identify_network(train, facts=facts, validate=val, sigma_noise=SENSOR_NOISE)
-            inside = inside_rel = n = 0
+            inside = inside_rel = n = inside60 = n60 = 0
             errs = {"air": [], "fuel": []}
             steps = {"air": [], "fuel": []}
             for f in res.regions:
@@ -137,10 +140,13 @@ def car_targets(tmp: Path, seeds) -> None:
                     t = truth_gains(m.ne_e, m.tr_e, f.steady["fp_e"])
                     q = m.quality
                     n += 1
-                    inside += abs(q["gain"] - t[path]) <= 1.96 * q["gain_std"]
+                    ok = abs(q["gain"] - t[path]) <= 1.96 * q["gain_std"]
+                    inside += ok
                     inside_rel += abs(q["gain_rel"] - t[f"{path}_rel"]) <= 1.96 * q[
                         "gain_rel_std"]
                     if f.seconds >= 60:
+                        n60 += 1
+                        inside60 += ok
                         errs[path].append(100 * abs(q["gain"] / t[path] - 1))
                         steps[path].append(100 * step_error(m, eng, f.steady["fp_e"]))
             nar = frols_fit(train, val, res)
@@ -152,10 +158,10 @@ def car_targets(tmp: Path, seeds) -> None:
                          inside_rel))
             print(f"| {label} | {seed} | {res.fit_percent:.1f} | {base:.1f} | "
                   f"{nar:.1f} | {res.ceiling[0]:.1f} | {n} | {inside}/{n} | "
-                  f"{inside_rel}/{n} | {worst} | {worst_step} |", flush=True)
+                  f"{inside_rel}/{n} | {inside60}/{n60} | {worst} | {worst_step} |", flush=True)
         med = np.median(np.array(rows, dtype=float), axis=0)
         print(f"| {label} | median | {med[0]:.1f} | {med[1]:.1f} | {med[2]:.1f} | "
-              f"{med[3]:.1f} | {med[4]:g} | {med[5]:g} | {med[6]:g} | | |", flush=True)
+              f"{med[3]:.1f} | {med[4]:g} | {med[5]:g} | {med[6]:g} | | | |", flush=True)
 
 
 def real_log(tmp: Path) -> None:
