@@ -34,7 +34,15 @@ from .model import Network, PathNetwork
 from .paths import EXCITATION_SIGNALS, path_spec
 from .simulate import simulate, simulate_path
 from .timing import EngineTiming, engine_timing
-from .validators import RTOL, non_negative, positive, same_time, time_step, whole_ratio
+from .validators import (
+    RTOL,
+    coerce_fields,
+    non_negative,
+    positive,
+    same_time,
+    time_step,
+    whole_ratio,
+)
 
 __all__ = [
     "BenchConfig",
@@ -68,10 +76,8 @@ class BenchConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("noise_lambda", "noise_maf", "noise_ne", "ripple_lambda", "ripple_bank",
-                     "pulsation_maf"):
-            value = non_negative(getattr(self, name), name, error=DesignError)
-            object.__setattr__(self, name, value)
+        coerce_fields(self, ("noise_lambda", "noise_maf", "noise_ne", "ripple_lambda",
+                             "ripple_bank", "pulsation_maf"), non_negative, error=DesignError)
         if self.ripple_lambda + self.ripple_bank >= 0.5:
             raise DesignError("ripple_lambda + ripple_bank must be < 0.5 (relative amplitudes)")
         object.__setattr__(self, "rate", positive(self.rate, "rate", error=DesignError,

@@ -37,7 +37,7 @@ from .errors import DataError, DesignError, ModelError
 from .excitation import design_prbs, excitation_frame
 from .paths import EXCITATION_SIGNALS, LTH, path_spec
 from .timing import engine_timing
-from .validators import positive, time_step, whole_ratio
+from .validators import coerce_fields, positive, time_step, whole_ratio
 
 __all__ = ["CT_POINTS", "CT_PLAN", "CTEngine", "ct_operating_point", "ct_step_response",
            "run_ct_bench", "ct_campaign_log"]
@@ -74,10 +74,8 @@ class CTEngine:
     lth: float = LTH
 
     def __post_init__(self) -> None:
-        for name in ("manifold_tau", "film_tau", "transport_delay", "sensor_tau",
-                     "injector_gain"):
-            object.__setattr__(self, name, positive(getattr(self, name), name,
-                                                    error=ModelError))
+        coerce_fields(self, ("manifold_tau", "film_tau", "transport_delay", "sensor_tau",
+                             "injector_gain"), positive, error=ModelError)
         if not 0.0 <= self.film_fraction < 1.0:
             raise ModelError(f"film_fraction must be in [0, 1), got {self.film_fraction!r}")
 

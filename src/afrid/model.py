@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import ModelError
 from .paths import LTH, path_spec
-from .validators import finite, positive, whole, width
+from .validators import coerce_fields, finite, positive, whole, width
 
 __all__ = ["SIGMA_NE", "SIGMA_TR", "LocalARX", "Validity", "PathNetwork", "Network",
            "eq10_offset"]
@@ -217,8 +217,8 @@ class Validity:
     def __post_init__(self) -> None:
         object.__setattr__(self, "ne_e", _finite(self.ne_e, "ne_e"))
         object.__setattr__(self, "tr_e", _finite(self.tr_e, "tr_e"))
-        for name in ("sigma_ne", "sigma_tr_above", "sigma_tr_below"):
-            object.__setattr__(self, name, width(getattr(self, name), name, error=ModelError))
+        coerce_fields(self, ("sigma_ne", "sigma_tr_above", "sigma_tr_below"), width,
+                      error=ModelError)
 
     def log_rho(self, ne: np.ndarray, tr_delayed: np.ndarray) -> np.ndarray:
         """Logarithm of the unnormalised validity (finite everywhere, unlike ``rho``)."""

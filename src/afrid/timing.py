@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .errors import DesignError
-from .validators import positive, whole
+from .validators import coerce_fields, positive, whole
 
 __all__ = ["EngineGeometry", "EngineTiming", "engine_timing"]
 
@@ -58,9 +58,8 @@ class EngineTiming:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ne", positive(self.ne, "speed (ne)", error=DesignError))
-        for name in ("cylinders", "revs_per_cycle", "banks"):
-            value = whole(getattr(self, name), name, minimum=1, error=DesignError)
-            object.__setattr__(self, name, value)
+        coerce_fields(self, ("cylinders", "revs_per_cycle", "banks"), whole, minimum=1,
+                      error=DesignError)
         if self.cylinders % self.banks:
             raise DesignError(
                 f"banks must divide the number of cylinders, got {self.banks} banks for "

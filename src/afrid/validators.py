@@ -37,7 +37,8 @@ import numpy as np
 from .errors import AfridError, DataError
 
 __all__ = ["RTOL", "RAW_LOG_RTOL", "ROUNDING", "number", "finite", "positive", "non_negative",
-           "width", "whole", "whole_ratio", "same_time", "time_step", "check_sample_time"]
+           "width", "whole", "whole_ratio", "same_time", "time_step", "check_sample_time",
+           "coerce_fields"]
 
 RTOL = 1e-6
 RAW_LOG_RTOL = 1e-3
@@ -191,3 +192,26 @@ def check_sample_time(step: float, sample_time: float, where: str,
             f"{where}: the time step is {step:.6g} s but {what} is {sample_time:.6g} s; "
             "resample the input (afrid preprocess) first"
         )
+
+
+def coerce_fields(obj: Any, names: tuple[str, ...], check: Any, label: str = "",
+                  **kwargs: Any) -> None:
+    """In a frozen dataclass's ``__post_init__``: replace each named field by ``check(value)``.
+
+    ``check`` is one of this module's coercers (``positive``, ``non_negative``, ``whole`` ...);
+    ``kwargs`` go to it (``error=``, ``minimum=``); ``label`` prefixes the name in messages.
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Noise:
+    ...     a: float = 1
+    ...     def __post_init__(self):
+    ...         coerce_fields(self, ("a",), non_negative)
+    >>> Noise(a=2).a
+    2.0
+    """
+    for name in names:
+        value = check(getattr(obj, name), f"{label}{name}", **kwargs)
+        object.__setattr__(obj, name, value)

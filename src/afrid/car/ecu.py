@@ -36,7 +36,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from ..errors import DesignError
-from ..validators import non_negative, whole
+from ..validators import coerce_fields, non_negative, whole
 from .engine import Engine, bilinear, steady_air, steady_fuel
 
 __all__ = [
@@ -62,11 +62,6 @@ RPM_BINS = (500.0, 700.0, 850.0, 1000.0, 1150.0, 1300.0, 1500.0, 1650.0, 1800.0,
             2200.0, 2500.0, 3000.0, 3500.0, 4500.0, 6000.0)
 MAP_BINS = (10.0, 15.0, 20.0, 25.0, 30.0, 34.0, 38.0, 42.0, 46.0, 50.0, 55.0, 60.0, 70.0,
             80.0, 90.0, 100.0)
-
-
-def _nonneg(obj: Any, *names: str) -> None:
-    for name in names:
-        object.__setattr__(obj, name, non_negative(getattr(obj, name), name, error=DesignError))
 
 
 class Reading(NamedTuple):
@@ -120,7 +115,8 @@ class AccelEnrichment:
     duration: float = 1.0
 
     def __post_init__(self) -> None:
-        _nonneg(self, "threshold", "gain", "maximum", "duration")
+        coerce_fields(self, ("threshold", "gain", "maximum", "duration"), non_negative,
+                      error=DesignError)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,7 +136,8 @@ class EgoPI:
     min_rpm: float = 600.0
 
     def __post_init__(self) -> None:
-        _nonneg(self, "kp", "ki", "limit", "delay", "min_rpm")
+        coerce_fields(self, ("kp", "ki", "limit", "delay", "min_rpm"), non_negative,
+                      error=DesignError)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -217,7 +214,7 @@ class FuelCut:
     delay: float = 0.3
 
     def __post_init__(self) -> None:
-        _nonneg(self, "tps", "rpm_on", "rpm_off", "delay")
+        coerce_fields(self, ("tps", "rpm_on", "rpm_off", "delay"), non_negative, error=DesignError)
         if self.rpm_off > self.rpm_on:
             raise DesignError(f"rpm_off must be <= rpm_on, got {self.rpm_off} > {self.rpm_on}")
 
@@ -260,7 +257,7 @@ class FuelTrimPrbs:
     order: int = 8
 
     def __post_init__(self) -> None:
-        _nonneg(self, "amplitude")
+        coerce_fields(self, ("amplitude",), non_negative, error=DesignError)
         if not 0 < self.amplitude < 0.5:
             raise DesignError(f"fuel-trim amplitude must be in (0, 0.5), got {self.amplitude!r}")
         for name, lo in (("clock", 1), ("order", 2)):
@@ -309,7 +306,7 @@ class EcuConfig:
     trim: FuelTrimPrbs | None = None
 
     def __post_init__(self) -> None:
-        _nonneg(self, "ve_error")
+        coerce_fields(self, ("ve_error",), non_negative, error=DesignError)
         if self.ve_error >= 0.5:
             raise DesignError(f"ve_error must be < 0.5 (a fraction), got {self.ve_error!r}")
         if not (math.isfinite(self.lambda_target) and 0.6 <= self.lambda_target <= 1.5):

@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import DesignError, ModelError
 from ..model import Network, PathNetwork
 from ..timing import engine_timing
-from ..validators import non_negative, positive
+from ..validators import coerce_fields, non_negative, positive
 
 __all__ = ["GAS_CONSTANT", "Film", "Engine", "bilinear", "injector_network", "steady_output",
            "steady_air", "steady_fuel", "fuel_parameters"]
@@ -165,9 +165,8 @@ class Engine:
     def __post_init__(self) -> None:
         if self.network.air is None or self.network.fuel is None:
             raise ModelError("the car's engine needs a network with both paths (air and fuel)")
-        for name in ("displacement", "intake_temperature", "k_inj"):
-            object.__setattr__(self, name, positive(getattr(self, name), name,
-                                                    error=DesignError))
+        coerce_fields(self, ("displacement", "intake_temperature", "k_inj"), positive,
+                      error=DesignError)
         object.__setattr__(self, "t_dead", non_negative(self.t_dead, "t_dead",
                                                         error=DesignError))
         object.__setattr__(self, "network", injector_network(self.network, self.k_inj,

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DesignError
-from ..validators import positive
+from ..validators import coerce_fields, positive
 from .drive import Drive
 
 __all__ = ["LogChannel", "Records", "Logger", "log_drive", "AFR_STOICH"]
@@ -124,9 +124,7 @@ class Logger:
     capture_time: int = 1797249600  # 2026-12-14 12:00 UTC: fixed, so a log is reproducible
 
     def __post_init__(self) -> None:
-        for name in ("rate", "stop_every"):
-            object.__setattr__(self, name, positive(getattr(self, name), f"logger {name}",
-                                                    error=DesignError))
+        coerce_fields(self, ("rate", "stop_every"), positive, "logger ", error=DesignError)
         if not (0 <= self.jitter < 1 and 0 <= self.duplicate < 0.5):
             raise DesignError(f"logger jitter must be in [0, 1) and duplicate in [0, 0.5), got "
                               f"{self.jitter!r} and {self.duplicate!r}")

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import DesignError
-from ..validators import non_negative
+from ..validators import coerce_fields, non_negative
 
 __all__ = ["AIR_LAMBDA", "Sensors", "lag_coefficient", "first_order_lag"]
 
@@ -79,10 +79,8 @@ class Sensors:
     iat: float = 40.0
 
     def __post_init__(self) -> None:
-        for name in ("lambda_tau", "lambda_noise", "map_tau", "map_noise", "tps_noise",
-                     "rpm_noise"):
-            object.__setattr__(self, name, non_negative(getattr(self, name), name,
-                                                        error=DesignError))
+        coerce_fields(self, ("lambda_tau", "lambda_noise", "map_tau", "map_noise", "tps_noise",
+                             "rpm_noise"), non_negative, error=DesignError)
         lo, hi = (float(v) for v in self.lambda_range)
         if not (0 < lo < 1 < hi < AIR_LAMBDA):
             raise DesignError(f"lambda_range must satisfy 0 < low < 1 < high < {AIR_LAMBDA}, "

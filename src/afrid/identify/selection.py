@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..validators import non_negative
+from ..validators import coerce_fields, non_negative
 
 __all__ = ["NO_FUEL_MS", "DataRules", "Selection", "select_samples", "RULES"]
 
@@ -49,8 +49,8 @@ class DataRules:
     start_rpm: float = 600.0
 
     def __post_init__(self) -> None:
-        for name in ("after_cut", "after_start", "limit_margin", "min_clt", "start_rpm"):
-            object.__setattr__(self, name, non_negative(getattr(self, name), name))
+        coerce_fields(self, ("after_cut", "after_start", "limit_margin", "min_clt",
+                             "start_rpm"), non_negative)
 
     def to_meta(self) -> dict[str, float]:
         return {"after_cut_s": self.after_cut, "after_start_s": self.after_start,
