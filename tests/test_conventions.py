@@ -34,7 +34,8 @@ def _options(cmd):
 def test_the_walk_covers_every_command():
     assert set(IDS) == {"design-prbs", "synth", "preprocess", "fit", "assemble", "validate",
                         "simulate", "model paper", "inspect", "scenario", "import", "report",
-                        "resid", "identify"}
+                        "resid", "identify",
+                        "control design", "control export", "control simulate"}
 
 
 @pytest.mark.parametrize(("name", "cmd"), ALL, ids=IDS)

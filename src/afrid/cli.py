@@ -33,6 +33,7 @@ COMMANDS = {
     "report": "afrid.commands.report:command",
     "resid": "afrid.commands.resid:command",
     "identify": "afrid.commands.identify:command",
+    "control": "afrid.commands.control:group",
 }
 
 
@@ -75,6 +76,7 @@ SUMMARIES = {
     "report": "Write the campaign report (Markdown) from its results.",
     "resid": "Residual tests of a local model: whiteness and input cross-correlation.",
     "identify": "Identify the AFR network from imported ECU drive logs.",
+    "control": "Transient fuel and lambda PI from the network: design, export, simulate.",
 }
 
 

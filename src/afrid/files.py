@@ -59,8 +59,9 @@ __all__ = [
 
 SCHEMA_VERSION = 1
 METADATA_KEY = b"afrid"
-KINDS = ("signals", "excitation", "local-model", "network", "candidates", "metrics")
-_NEVER_EMPTY = ("excitation", "local-model", "network", "candidates", "metrics")
+KINDS = ("signals", "excitation", "local-model", "network", "candidates", "metrics",
+         "controller")
+_NEVER_EMPTY = ("excitation", "local-model", "network", "candidates", "metrics", "controller")
 
 
 def display_name(path: str | os.PathLike, *, output: bool = False) -> str:

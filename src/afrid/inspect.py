@@ -1,4 +1,11 @@
-"""Properties of a network's local models (``afrid inspect``): gains, poles, time constants."""
+"""Properties of a network's local models (``afrid inspect``): gains, poles, time constants.
+
+The physical parameters (docs/control.md): per fuel-path model the X-tau film ``x_film``,
+``tau_film_s`` (with delta-method standard deviations), the transport delay ``delay_s``, the
+sensor lag ``sensor_tau_s`` and the fit's residual ``film_rms_percent``; per air-path model
+the manifold time constant ``manifold_tau_s`` (first-order-plus-dead-time fit). NaN where a
+column does not apply to the row's path.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +14,32 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .control.film import fit_film, fit_manifold
 from .errors import ModelError
 from .model import LocalARX, Network
 from .uncertainty import DEFAULT_LEVEL, gain_band, time_constant_band
 
-__all__ = ["local_model_summary", "summary_records", "format_summary", "BAND_COLUMNS"]
+__all__ = ["local_model_summary", "summary_records", "format_summary", "BAND_COLUMNS",
+           "PHYSICAL_COLUMNS"]
 
 #: the confidence bands of the summary (NaN for a model without a covariance)
 BAND_COLUMNS = ("gain_lower", "gain_upper", "time_constant_lower", "time_constant_upper")
+PHYSICAL_COLUMNS = ("x_film", "x_film_std", "tau_film_s", "tau_film_std_s", "delay_s",
+                    "sensor_tau_s", "film_rms_percent", "manifold_tau_s")
+
+
+def _physical(m: LocalARX) -> dict[str, float]:
+    out = dict.fromkeys(PHYSICAL_COLUMNS, np.nan)
+    if not m.is_stable:
+        return out
+    if m.path == "fuel":
+        fit = fit_film(m)
+        out.update(x_film=fit.film.x, x_film_std=fit.x_std, tau_film_s=fit.film.tau,
+                   tau_film_std_s=fit.tau_std, delay_s=fit.film.delay_s,
+                   sensor_tau_s=fit.film.sensor_tau, film_rms_percent=fit.rms_percent)
+    else:
+        out["manifold_tau_s"] = fit_manifold(m).tau
+    return out
 
 
 def _bands(m: LocalARX, level: float) -> dict[str, float]:
@@ -43,7 +68,7 @@ def local_model_summary(network: Network, *, level: float = DEFAULT_LEVEL) -> pd
                 "stable": m.is_stable, "c": m.c,
                 "sigma_ne": v.sigma_ne, "sigma_tr_above": v.sigma_tr_above,
                 "sigma_tr_below": v.sigma_tr_below,
-                **_bands(m, level), "band_level": level,
+                **_bands(m, level), "band_level": level, **_physical(m),
             })
     return pd.DataFrame(rows)
 
@@ -61,11 +86,15 @@ def summary_records(summary: pd.DataFrame) -> list[dict[str, Any]]:
         rec = {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.items()}
         rec["poles"] = [[z.real, z.imag] for z in rec["poles"]]
         for key in ("time_constant_s", "sigma_ne", "sigma_tr_above", "sigma_tr_below",
-                    *BAND_COLUMNS):
+                    *BAND_COLUMNS, *PHYSICAL_COLUMNS):
             if not np.isfinite(rec[key]):
                 rec[key] = None  # JSON has no infinity; null means infinite here
         out.append(rec)
     return out
+
+
+def _num(v: float, width: int, digits: int) -> str:
+    return f"{'-':>{width}}" if not np.isfinite(v) else f"{v:>{width}.{digits}f}"
 
 
 def format_summary(summary: pd.DataFrame) -> str:
@@ -73,7 +102,8 @@ def format_summary(summary: pd.DataFrame) -> str:
     level = f"{100 * summary['band_level'].iloc[0]:g} %" if len(summary) else ""
     head = (f"{'path':<5} {'op':<5} {'ny':>2} {'nu':>2} {'d':>2} {'gain':>10} "
             f"{'gain ' + level:>21} {'|p|max':>7} {'tau[s]':>7} {'tau ' + level:>13} "
-            f"{'stable':<6} poles")
+            f"{'stable':<6} {'X':>5} {'tauX[s]':>7} {'delay':>5} {'lag[s]':>6} "
+            f"{'tauM[s]':>7} poles")
     lines = [head, "-" * len(head)]
     for r in summary.itertuples():
         stable = "yes" if r.stable else "NO"
@@ -85,6 +115,8 @@ def format_summary(summary: pd.DataFrame) -> str:
             f"{r.path:<5} {r.op:<5} {r.ny:>2} {r.nu:>2} {r.d:>2} {r.static_gain:>10.5f} "
             f"{gain:>21} {r.max_pole_modulus:>7.4f} {r.time_constant_s:>7.3f} {tau:>13} "
             f"{stable:<6} "
+            f"{_num(r.x_film, 5, 3)} {_num(r.tau_film_s, 7, 3)} {_num(r.delay_s, 5, 2)} "
+            f"{_num(r.sensor_tau_s, 6, 3)} {_num(r.manifold_tau_s, 7, 3)} "
             + " ".join(_fmt_pole(z) for z in r.poles)
         )
     return "\n".join(lines)

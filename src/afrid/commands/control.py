@@ -1,0 +1,211 @@
+"""``afrid control``: a controller from the network (design), as ECU settings (export), in
+closed loop (simulate)."""
+
+from __future__ import annotations
+
+import click
+
+from ._common import (
+    Number,
+    _json_ready,
+    check_outputs,
+    echo_json,
+    examples,
+    handle_errors,
+    info,
+    json_option,
+    model_option,
+    output_option,
+    plot_option,
+    plot_target,
+)
+
+
+@click.group("control", epilog=examples(
+    "afrid control design --model out/network.parquet -o ctl.parquet",
+    "afrid control export ctl.parquet --format csv -o ctl.csv",
+    "afrid control simulate --controller ctl.parquet --duration 60 --plot plots -o loop.parquet",
+))
+def group() -> None:
+    """Transient fuel compensation and lambda PI designed from an identified network
+    (docs/control.md)."""
+
+
+def _bins(text: str | None, option: str):
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"must be numbers separated by commas, got {text!r}",
+                                 param_hint=option) from None
+
+
+@group.command("design", epilog=examples(
+    "afrid control design --model out/network.parquet -o ctl.parquet",
+    "afrid model paper --fuel-ops all -o engine.parquet",
+    "afrid control design --model engine.parquet --sensor-tau 0.1 -o ctl9.parquet",
+))
+@model_option("Network file with a fuel path (afrid assemble / afrid model paper).",
+              required=True)
+@output_option("The controller file, Parquet ('-': stdout, refused on a terminal).")
+@click.option("--pm", "pm_min", type=Number(0.0, maximum=90.0, max_open=True), default=45.0,
+              show_default=True, help="Smallest phase margin of every point's loop [deg].")
+@click.option("--gm", "gm_min", type=Number(0.0), default=6.0, show_default=True,
+              help="Smallest gain margin of every point's loop [dB].")
+@click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
+              help="Lambda sensor lag [s] if known, kept in the film fit (fitted if not "
+                   "given).")
+@click.option("--limit", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
+              default=0.25, show_default=True,
+              help="Largest closed-loop trim either way (fraction of the fuel).")
+@handle_errors
+def design(model_path: str, output: str, pm_min: float, gm_min: float,
+           sensor_tau: float | None, limit: float) -> None:
+    """Design the controller: per fuel-path local model the X-tau film (X, tau, delay,
+    sensor lag; least squares on the step response) and a PI of the lambda loop with the
+    required margins, scheduled by the network's validity functions. The design per point
+    goes to stderr, the controller file (one row per operating point) to -o.
+    """
+    check_outputs({"-o": output}, inputs=(model_path,))
+    from ..control.controller import design_controller
+    from ..control.files import format_controller, write_controller
+    from ..files import display_name
+    from ..modelfiles import read_network
+
+    net = read_network(model_path)
+    ctl = design_controller(net, pm_min=pm_min, gm_min_db=gm_min, sensor_tau=sensor_tau,
+                            limit=limit, sources=[model_path])
+    write_controller(ctl, output)
+    info(format_controller(ctl))
+    info(f"controller: {len(ctl.points)} operating points -> "
+         f"{display_name(output, output=True)}")
+
+
+@group.command("export", epilog=examples(
+    "afrid control design --model out/network.parquet -o ctl.parquet",
+    "afrid control export ctl.parquet --format csv -o ctl.csv",
+    "afrid control export ctl.parquet --format csv --rpm-bins 1000,1500,2000 --load-bins 4,6,8",
+    "afrid control export ctl.parquet --format rusefi",
+))
+@click.argument("controller_path", metavar="CTL")
+@click.option("--format", "fmt", type=click.Choice(["csv", "rusefi"]), default="csv",
+              show_default=True, help="Tables over speed x load, or rusEFI's settings.")
+@output_option("The settings as text ('-': stdout).")
+@click.option("--rpm-bins", default=None, metavar="LIST",
+              help="Speed bins of the csv tables [1/min] (the points' speeds if not given).")
+@click.option("--load-bins", default=None, metavar="LIST",
+              help="Throttle bins of the csv tables [%] (the points' throttles if not given).")
+@handle_errors
+def export(controller_path: str, fmt: str, output: str, rpm_bins: str | None,
+           load_bins: str | None) -> None:
+    """Write the controller as ECU settings: the X, tau, kp, ki tables over speed x load
+    (csv, one block per table as TunerStudio shows it), or rusEFI's wall-wetting and
+    closed-loop settings by name (rusefi; docs/control.md has the mapping).
+    """
+    if fmt == "rusefi" and (rpm_bins or load_bins):
+        raise click.UsageError("--rpm-bins / --load-bins apply to --format csv only")
+    rpm, load = _bins(rpm_bins, "--rpm-bins"), _bins(load_bins, "--load-bins")
+    check_outputs({"-o": output}, inputs=(controller_path,), text=("-o",))
+    from ..control.export import rusefi_settings, tables_csv
+    from ..control.files import read_controller
+    from ..files import display_name, write_text
+
+    ctl = read_controller(controller_path)
+    text = (tables_csv(ctl, rpm_bins=rpm, load_bins=load) if fmt == "csv"
+            else rusefi_settings(ctl))
+    write_text(text, output)
+    if output != "-":
+        info(f"{fmt} export of {display_name(controller_path)} -> "
+             f"{display_name(output, output=True)}")
+
+
+@group.command("simulate", epilog=examples(
+    "afrid control design --model out/network.parquet -o ctl.parquet",
+    "afrid control simulate --controller ctl.parquet --duration 60 --plot plots -o loop.parquet",
+    "afrid control simulate --controller ctl.parquet --film --duration 30 --json -o loop.parquet",
+    "afrid model paper --fuel-ops all -o engine.parquet",
+    "afrid control simulate --controller ctl.parquet --plant engine.parquet --duration 30 \\",
+    "    -o loop-network.parquet",
+))
+@click.option("--controller", "controller_path", required=True, metavar="CTL",
+              help="Controller file (afrid control design).")
+@click.option("--cycle", "cycle_path", default=None, metavar="FILE",
+              help="Drive cycle, a table with time, ne, tr at any rate (a synthetic drive of "
+                   "--duration, --seed if not given).")
+@click.option("--plant", "plant_path", default="car", show_default=True, metavar="PLANT",
+              help="'car': the virtual car (docs/car.md) with its ECU as the baseline; or a "
+                   "network file with both paths as the engine, with a plain ECU.")
+@click.option("--film", is_flag=True,
+              help="The car with its X-tau wall-wetting film in front of the fuel path.")
+@click.option("--duration", type=Number(1.0), default=900.0, show_default=True,
+              help="Length of the synthetic drive [s].")
+@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True,
+              help="Seed of the synthetic drive and the sensor noise.")
+@output_option("Both runs' series, Parquet ('-': stdout, refused on a terminal).")
+@json_option("the figures of both runs")
+@plot_option("closed-loop.png, throttle, speed and lambda of both runs")
+@handle_errors
+def simulate(controller_path: str, cycle_path: str | None, plant_path: str, film: bool,
+             duration: float, seed: int, output: str, as_json: bool,
+             plot_dir: str | None) -> None:
+    """Closed loop: the designed controller in place of the ECU's acceleration enrichment and
+    PI, against the ECU's own fuelling, on the same cycle, engine and noise. The figures
+    (lambda RMS error, peak excursion on tip-ins and tip-outs, time outside lambda
+    0.98-1.02) go to stderr, both runs' series to -o.
+
+    The plant is the virtual car (its ECU with acceleration enrichment and PI as the
+    baseline; the fuel cut and 2 s after it do not count), or a network with a plain ECU
+    (steady-map fuelling and a PI with fixed gains) as the baseline (docs/control.md).
+    """
+    car = plant_path == "car"
+    if film and not car:
+        raise click.UsageError("--film applies to --plant car only")
+    check_outputs({"-o": output, "--json": "-" if as_json else None},
+                  inputs=(controller_path, cycle_path, None if car else plant_path),
+                  plot_dir=plot_dir)
+    from ..control.files import loop_frame, read_controller, read_cycle
+    from ..control.loop import PlantSetup, closed_loop, compare, drive_cycle, format_comparison
+    from ..files import write_table
+    from ..paper import bench_engine
+
+    ctl = read_controller(controller_path)
+    if car:
+        network = bench_engine()
+    else:
+        from ..modelfiles import read_network
+
+        network = read_network(plant_path)
+    if cycle_path is None:
+        ne, tr = drive_cycle(duration, network.sample_time, network=network, seed=seed)
+    else:
+        ne, tr = read_cycle(cycle_path, network.sample_time)
+    if car:
+        from ..car import Engine
+        from ..car.engine import Film
+        from ..control.car import car_closed_loop
+
+        engine = Engine(network=network, film=Film() if film else None)
+        base, run = car_closed_loop(engine, ne, tr, ctl, seed=seed)
+    else:
+        setup = PlantSetup(seed=seed)
+        base = closed_loop(network, ne, tr, setup=setup, lambda_target=ctl.lambda_target)
+        run = closed_loop(network, ne, tr, controller=ctl, setup=setup,
+                          lambda_target=ctl.lambda_target)
+    result = compare(base, run)
+    info(format_comparison(result))
+    plant = ("virtual car" + (" with film" if film else "")) if car else plant_path
+    doc = {"controller_file": controller_path, "plant": plant,
+           "cycle": cycle_path or f"synthetic drive, {duration:g} s, seed {seed}", **result}
+    write_table(loop_frame(base, run), output, kind="signals",
+                meta={"closed_loop": _json_ready(doc), "sample_time": network.sample_time})
+    if plot_dir:
+        from ..plots import save_figure
+        from ..plots_control import plot_closed_loop
+
+        target = plot_target(plot_dir, "closed-loop.png")
+        save_figure(plot_closed_loop(base, run, title=f"closed loop on the {plant}: "
+                                                      f"{controller_path}"), target)
+        info(f"wrote {target}")
+    if as_json:
+        echo_json(doc)

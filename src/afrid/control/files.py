@@ -1,0 +1,87 @@
+"""The controller file (kind ``controller``), drive cycles, text exports, the design summary.
+
+A controller file has one row per operating point (:data:`~afrid.control.controller.
+CONTROLLER_COLUMNS`, docs/contract.md) and the controller's ``sample_time``, ``delta``,
+``lambda_target``, ``limit`` and design rule in its ``afrid`` metadata; ``sigma_*`` may be
+``inf`` (a validity that does not decay on that side).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+
+from ..files import read_table, write_table
+from .controller import Controller
+from .loop import LoopRun
+
+__all__ = ["write_controller", "read_controller", "read_cycle", "loop_frame",
+           "format_controller"]
+
+
+def write_controller(controller: Controller, path: str | os.PathLike) -> None:
+    """Write a controller file (``-`` for stdout), atomically."""
+    write_table(controller.to_frame(), path, kind="controller", meta=controller.file_meta())
+
+
+def read_controller(path: str | os.PathLike) -> Controller:
+    """Read a controller file.
+
+    Raises
+    ------
+    FileFormatError, SchemaError
+        Not a readable Parquet file, not a ``controller`` file, or a column missing.
+    """
+    table = read_table(path, kind="controller", require_meta=True, min_rows=1)
+    return Controller.from_frame(table.frame, dict(table.meta), table.source)
+
+
+def read_cycle(path: str | os.PathLike, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """Speed and throttle of a drive cycle (``time, ne, tr`` at any rate) at the model
+    samples (the virtual car's reading: linear interpolation, docs/car.md).
+
+    Raises
+    ------
+    SchemaError, DataError
+        A column missing or not numeric, NaN, time not increasing, a speed not positive.
+    """
+    from ..car.cycle import model_rate_cycle
+
+    table = read_table(path, min_rows=2)
+    return model_rate_cycle(table.frame, sample_time, table.source)
+
+
+def loop_frame(baseline: LoopRun, run: LoopRun) -> pd.DataFrame:
+    """Both runs of ``afrid control simulate`` as one signal table.
+
+    ``time, ne, tr``; the controller run's ``fp``, ``lambda`` (as read, with the noise),
+    ``lambda_true``, ``mf``, ``trim`` (the injected over the base fuel, less one); the
+    baseline's as ``*_baseline``; ``ma`` (the same in both).
+    """
+    out = {"time": run.time, "ne": run.ne, "tr": run.tr, "ma": run.ma}
+    for suffix, r in (("", run), ("_baseline", baseline)):
+        out.update({f"fp{suffix}": r.fp, f"lambda{suffix}": r.lam_meas,
+                    f"lambda_true{suffix}": r.lam, f"mf{suffix}": r.mf,
+                    f"trim{suffix}": r.trim})
+    return pd.DataFrame(out)
+
+
+def format_controller(controller: Controller) -> str:
+    """The design per point as a fixed-width table for the terminal."""
+    head = (f"{'op':<5} {'ne':>6} {'tr':>6} {'X':>6} {'+-':>5} {'tau[s]':>6} {'+-':>5} "
+            f"{'delay':>5} {'lag[s]':>6} {'rms%':>5} {'kp':>6} {'ki':>6} {'PM':>5} {'GM':>5}"
+            f" {'ki(I)':>6} {'PM(I)':>5}")
+    lines = [head, "-" * len(head)]
+    for p in controller.points:
+        lines.append(
+            f"{p.op:<5} {p.ne_e:>6.0f} {p.tr_e:>6.3f} {p.x_film:>6.3f} "
+            f"{1.96 * p.x_film_std:>5.3f} {p.tau_film_s:>6.3f} {1.96 * p.tau_film_std_s:>5.3f} "
+            f"{p.delay_s:>5.2f} {p.sensor_tau_s:>6.3f} {p.fit_rms_percent:>5.2f} "
+            f"{p.kp:>6.3f} {p.ki:>6.3f} {p.pm_deg:>5.1f} {p.gm_db:>5.2f} {p.ki_i:>6.3f} "
+            f"{p.pm_i_deg:>5.1f}"
+        )
+    lines.append("(+-: 95 % delta-method intervals, nan without model covariance; PM [deg], "
+                 "GM [dB]; (I): the I-only design)")
+    return "\n".join(lines)
