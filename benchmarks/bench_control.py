@@ -10,6 +10,9 @@ Prints, in one run on this machine:
   drives): per seed and their median, on the network plant and on the virtual car (its own
   ECU as the baseline; without and with the car's X-tau film);
 - one 15-minute drive of the virtual car with the controller, median of 3: target <= 10 s;
+- the target route: the car (with its film) driven and logged, the log imported at 10 Hz and
+  identified (``afrid synth --drive``, ``afrid import``, ``afrid identify``), the controller
+  designed from that network, then the same five held-out drives on the car with its film;
 - the margins per point of the PI and the I-only design, and the worst margins of the
   scheduled controller on the blended plant between the points (midpoints of neighbouring
   operating points, where the weights mix models).
@@ -106,6 +109,42 @@ def main() -> None:
             Engine(network=net, film=Film()), ne, tr, ctl, seed=seed))),
     ):
         report(title, runs)
+    route()
+
+
+def route() -> None:
+    """The issue's route through the command line, then the held-out drives in process."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    from afrid.control.files import read_controller
+
+    exe = os.path.join(os.path.dirname(sys.executable), "afrid")
+    with tempfile.TemporaryDirectory() as tmp:
+        steps = [
+            ["synth", "--drive", "--film", "--fuel-trim-prbs", "3", "--seed", "1", "-o",
+             "drive1.mlg"],
+            ["import", "drive1.mlg", "--keep", "MAP,Gego,DFCO,CLT", "--rate", "10", "-o",
+             "drive1.parquet"],
+            ["identify", "drive1.parquet", "--cylinders", "6", "--displacement", "2771",
+             "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet"],
+            ["control", "design", "--model", "net-car.parquet", "-o", "ctl-car.parquet"],
+        ]
+        for argv in steps:
+            subprocess.run([exe, *argv], cwd=tmp, check=True, capture_output=True)
+        ctl = read_controller(os.path.join(tmp, "ctl-car.parquet"))
+    print(f"\nroute: {len(ctl.points)} points identified from the car's log; PI PM "
+          f"{min(p.pm_deg for p in ctl.points):.1f}-{max(p.pm_deg for p in ctl.points):.1f} deg, "
+          f"GM {min(p.gm_db for p in ctl.points):.2f} dB, I-only PM >= "
+          f"{min(p.pm_i_deg for p in ctl.points):.1f} deg; X "
+          f"{min(p.x_film for p in ctl.points):.2f}-{max(p.x_film for p in ctl.points):.2f}, "
+          f"tau {min(p.tau_film_s for p in ctl.points):.2f}-"
+          f"{max(p.tau_film_s for p in ctl.points):.2f} s (the car's film: X 0.18-0.35, "
+          "tau 0.25-0.56 s)")
+    report("virtual car with film, controller from its own log", lambda ne, tr, seed: compare(
+        *car_closed_loop(Engine(network=bench_engine(), film=Film()), ne, tr, ctl, seed=seed)))
 
 
 KEYS = ("rms_error", "tip_in_peak", "tip_out_peak", "time_outside_s")
