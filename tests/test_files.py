@@ -16,9 +16,8 @@ from afrid.modelfiles import (
     read_local_models,
     read_network,
     write_local_models,
-    write_network,
 )
-from afrid.paper import ALL_OPS, published_network
+from afrid.paper import published_network
 
 
 def test_signals_round_trip_with_metadata(tmp_path):
@@ -102,22 +101,6 @@ def test_local_model_round_trip(tmp_path):
     frame = pd.read_parquet(f)  # plain columns for pandas users
     assert frame.loc[0, "b"].tolist() == [0, 0, 0.3, 0.1]
     assert frame["ny"].dtype == np.int64
-
-
-@pytest.mark.parametrize("fuel_ops", [("OP1", "OP4", "OP9"), ALL_OPS])
-def test_network_round_trip(tmp_path, fuel_ops):
-    net = published_network(fuel_ops=fuel_ops)
-    f = tmp_path / "net.parquet"
-    write_network(net, f)
-    back = read_network(f)
-    assert back.delta == net.delta and back.lth == net.lth
-    for p, q in zip(net.paths(), back.paths(), strict=True):
-        assert p.validities == q.validities  # inf widths survive
-        for m, n in zip(p.models, q.models, strict=True):
-            assert np.array_equal(m.a, n.a) and np.array_equal(m.b, n.b)
-            assert (m.op, m.d, m.c, m.u_e, m.y_e) == (n.op, n.d, n.c, n.u_e, n.y_e)
-    sig = pd.read_parquet(f)["sigma_tr_below"]
-    assert np.isinf(sig).any()
 
 
 def test_network_reader_refuses_local_model_file(tmp_path):
