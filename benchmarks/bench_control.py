@@ -28,7 +28,7 @@ import time
 import numpy as np
 from bench_simulate import median_time
 
-from afrid.car.engine import Engine, Film
+from afrid.car.engine import Engine, Film, steady_air
 from afrid.control.car import car_closed_loop
 from afrid.control.controller import design_controller
 from afrid.control.film import FilmModel
@@ -115,6 +115,7 @@ def main() -> None:
 def route() -> None:
     """The issue's route through the command line, then the held-out drives in process."""
     import os
+    import re
     import subprocess
     import sys
     import tempfile
@@ -132,9 +133,22 @@ def route() -> None:
              "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet"],
             ["control", "design", "--model", "net-car.parquet", "-o", "ctl-car.parquet"],
         ]
-        for argv in steps:
-            subprocess.run([exe, *argv], cwd=tmp, check=True, capture_output=True)
+        outs = [subprocess.run([exe, *argv], cwd=tmp, check=True, capture_output=True,
+                               text=True) for argv in steps]
         ctl = read_controller(os.path.join(tmp, "ctl-car.parquet"))
+    # seconds counted per region, from identify's report ("  R5 (1500 1/min, 6.25 %): 65.4 s")
+    seconds = {m[1]: float(m[2]) for m in re.finditer(
+        r"^\s+(R\d+) \([^)]*\): ([\d.]+) s", outs[2].stdout + outs[2].stderr, re.M)}
+    truth_car = Engine(network=bench_engine(), film=Film())
+    print("\nroute, per point: identified X, tau [s] (95 % interval) | the car's film there "
+          "| seconds of the log in the region")
+    for p in ctl.points:
+        ma = steady_air(truth_car, np.array([p.ne_e]), np.array([p.tr_e]))
+        x, tau = truth_car.film.at(np.array([p.ne_e]), ma)
+        print(f"  {p.op} ({p.ne_e:.0f} 1/min, {p.tr_e:.3f} %): X {p.x_film:.3f} "
+              f"(+-{1.96 * p.x_film_std:.3f}) tau {p.tau_film_s:.3f} "
+              f"(+-{1.96 * p.tau_film_std_s:.3f}) | X {x[0]:.3f} tau {tau[0]:.3f} | "
+              f"{seconds.get(p.op, float('nan')):.1f} s")
     print(f"\nroute: {len(ctl.points)} points identified from the car's log; PI PM "
           f"{min(p.pm_deg for p in ctl.points):.1f}-{max(p.pm_deg for p in ctl.points):.1f} deg, "
           f"GM {min(p.gm_db for p in ctl.points):.2f} dB, I-only PM >= "

@@ -31,6 +31,18 @@ from afrid.simulate import COMPILED_MIN, simulate
 N = 1_000_000
 
 
+def median_time(fn, repeat=7):
+    """Median wall time of ``fn`` over ``repeat`` runs after one warm-up (bench_car and
+    bench_control import it)."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
 def interleaved_medians(fns, repeat=9):
     """Median wall time of each function, run in turn (A B A B ...) after one warm-up."""
     for fn in fns:

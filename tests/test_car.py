@@ -224,10 +224,18 @@ def test_the_film_has_unit_gain_and_its_own_dynamics(engine):
         film_m = a_k[k] * film_m + x_k[k] * m[k]
     np.testing.assert_allclose(wet["fp_engine"], wet["fp"] + (cyl - m) / fe.k_inj, atol=1e-12)
     assert x[0] == pytest.approx(x_k[150]) and np.exp(-0.1 / tau[0]) == pytest.approx(a_k[150])
-    # the film holds back fuel on the tip-in: leaner than without (measured 0.010 on average
-    # over the 3 s after it)
-    lean = (wet["lambda_true"] - plain["lambda_true"]).iloc[200:230].mean()
-    assert lean > 0.005
+    # behind the film the fuel path is delay-only: mf(k) = k_inj (fp_engine(k - d - 1) - t_dead)
+    # with d = 2 at 1500 1/min (measured within 0.26 %: the blend's small weights of the
+    # 1000 and 2000 1/min models, d = 3 and 1)
+    mf, m_eng = wet["mf"].to_numpy(), fe.injected_mass(wet["fp_engine"].to_numpy())
+    np.testing.assert_allclose(mf[3:], m_eng[:-3], rtol=0.005)
+    assert all(not m.a.any() and np.count_nonzero(m.b) == 1 and m.b[m.d] == fe.k_inj
+               for m in fe.fuel.models)
+    # the film holds back fuel on the tip-in: leaner than the same delay without the film
+    # (measured 0.0070 on average over the 3 s after it)
+    dry = wet["ma"].to_numpy()[3:] / (fe.network.lth * m[:-3])
+    lean = (wet["lambda_true"].to_numpy()[3:] - dry)[197:227].mean()
+    assert lean > 0.004
 
 
 def test_air_mass_out_of_range_is_refused(engine):

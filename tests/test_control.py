@@ -369,15 +369,16 @@ def test_cli_simulate_on_a_cycle_file(tmp_path, runner, ctl9, engine):
 
 def test_controller_beats_the_cars_own_ecu(engine, cycle, ctl9):
     """The virtual car (its ECU's acceleration enrichment and PI as the baseline), the
-    controller designed on the car's true network, 120 s (seed 3), with and without the
-    car's film. Measured: RMS -53.6 / -55.1 %, tip-in peak -40.0 / -45.7 %, tip-out peak
-    -53.4 / -51.9 %, time outside -56.0 / -49.5 % (no film / film); the test asks for 45,
-    30, 45 and 40 %."""
-    from afrid.car.engine import Engine, Film
+    controller designed on the car's true network, 120 s (seed 3), without film. Measured:
+    RMS -53.6 %, tip-in peak -40.0 %, tip-out peak -53.4 %, time outside -56.0 %; the test
+    asks for 45, 30, 45 and 40 %. (With ``--film`` the car's fuel path is the known film on
+    a delay-only path, not the published models this controller was designed on; that car
+    is measured by the benchmark's route, controller identified from its own log.)"""
+    from afrid.car.engine import Engine
     from afrid.control.car import car_closed_loop
 
     ne, tr = cycle
-    for film in (None, Film()):
+    for film in (None,):
         base, run = car_closed_loop(Engine(network=engine, film=film), ne, tr, ctl9, seed=3)
         b, c = base.metrics, run.metrics
         assert c["rms_error"] < 0.55 * b["rms_error"]

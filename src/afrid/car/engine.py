@@ -18,7 +18,10 @@
   front of the fuel path, on the injected mass ``m_inj = k_inj (fp - t_dead)``:
   ``m_cyl = (1 - X) m_inj + (1 - a) M``, ``M <- a M + X m_inj``, ``a = exp(-T / tau)`` per
   model sample; the network then sees the pulse width ``t_dead + m_cyl / k_inj``. It has unit
-  static gain, so the steady fuelling and the truth's static gains do not change.
+  static gain, so the steady fuelling and the truth's static gains do not change. With a film
+  the fuel path behind it is delay-only (each local model keeps its delay ``d`` and the
+  injector line, its poles and numerator shape are dropped), so the fuel path's dynamics are
+  the known film's and nothing else.
 - lambda = ``ma / (Lth mf)``.
 
 The facts a tuner knows (displacement, cylinders, injector flow and dead time) are in
@@ -147,7 +150,10 @@ class Engine:
     film
         A wall-wetting film in front of the fuel path, or ``None`` (the default: the
         published fuel-path models already carry the measured film, delay and sensor
-        dynamics of the paper's engine; a second film would count it twice).
+        dynamics of the paper's engine; a second film would count it twice). With a film the
+        fuel path behind it is delay-only (``injector_network(..., delay_only=True)``: each
+        local model's delay and the injector line, no dynamics of its own), so the film's
+        X and tau are the fuel path's dynamics.
     """
 
     network: Network
@@ -169,8 +175,8 @@ class Engine:
                       error=DesignError)
         object.__setattr__(self, "t_dead", non_negative(self.t_dead, "t_dead",
                                                         error=DesignError))
-        object.__setattr__(self, "network", injector_network(self.network, self.k_inj,
-                                                             self.t_dead))
+        object.__setattr__(self, "network", injector_network(
+            self.network, self.k_inj, self.t_dead, delay_only=self.film is not None))
         # the geometry's checks live with the engine timing
         engine_timing(1000.0, cylinders=self.cylinders, revs_per_cycle=self.revs_per_cycle,
                       banks=self.banks)
@@ -232,7 +238,8 @@ class Engine:
         }
 
 
-def injector_network(network: Network, k_inj: float, t_dead: float) -> Network:
+def injector_network(network: Network, k_inj: float, t_dead: float, *,
+                     delay_only: bool = False) -> Network:
     """The network with its fuel path delivering exactly what the injector line gives.
 
     Every local fuel model keeps its poles, delay and the shape of its numerator (the film,
@@ -244,9 +251,21 @@ def injector_network(network: Network, k_inj: float, t_dead: float) -> Network:
     -4.4 to +5.0 % off the line at the nine points, and an identifier that scales with the
     tuner's injector facts (as it must) would be charged with the car's inconsistency.
     Idempotent to rounding: an engine built on another engine's network gets the same one.
+
+    With ``delay_only`` (the engine with a known :class:`Film`) each local fuel model keeps
+    only its delay ``d`` and the injector line: ``a = 0``, ``b`` all zero but ``b_{d+1} =
+    k_inj``, so ``mf(k) = k_inj (fp(k - d - 1) - t_dead)``, a pure transport delay with no
+    film or sensor dynamics of its own. The known film in front is then the fuel path's only
+    dynamics and its X and tau are the truth an identifier must find.
     """
     models = []
     for m in network.path("fuel").models:
+        if delay_only:
+            b = np.zeros_like(m.b)
+            b[m.d] = k_inj
+            models.append(replace(m, a=np.zeros_like(m.a), b=b,
+                                  y_e=k_inj * (m.u_e - t_dead), c=None))
+            continue
         scale = k_inj / m.static_gain
         models.append(replace(m, b=m.b * scale, y_e=k_inj * (m.u_e - t_dead), c=None))
     return replace(network, fuel=network.path("fuel").with_models(models))
