@@ -40,6 +40,7 @@ __all__ = [
     "delayed",
     "path_weights",
     "blended_parameters",
+    "blended_output",
     "simulate_path",
     "simulate",
     "Simulation",
@@ -171,6 +172,27 @@ def _check_inputs(**signals: np.ndarray) -> int:
             first = int(np.flatnonzero(~np.isfinite(x))[0])
             raise DataError(f"{name} has NaN or infinite values (first at sample {first})")
     return int(n or 0)
+
+
+def blended_output(a: list[float], b: list[float], c: float, u_past: list[float],
+                   y_past: list[float]) -> float:
+    """One sample of the blended recursion (Eq. 6-9): ``c + b . u_past - a . y_past``.
+
+    For closed loops that compute their input sample by sample (the virtual car's ECU, the
+    controller's loop); ``u_past[j]`` is ``u(k-1-j)`` and ``y_past[i]`` is ``y(k-1-i)``, plain
+    Python floats (a per-sample numpy call would cost more than the arithmetic).
+
+    Examples
+    --------
+    >>> blended_output([-0.5], [0.0, 2.0], 1.0, [3.0, 4.0], [2.0])
+    10.0
+    """
+    acc = c
+    for j in range(len(b)):
+        acc += b[j] * u_past[j]
+    for i in range(len(a)):
+        acc -= a[i] * y_past[i]
+    return acc
 
 
 def simulate_path(

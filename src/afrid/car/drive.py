@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import DataError, DesignError, ModelError
+from ..simulate import blended_output
 from .ecu import EcuConfig, Reading, VeTable, fuel_cut_flags, ve_table
 from .engine import Engine, fuel_parameters
 from .sensors import AIR_LAMBDA, Sensors, first_order_lag, lag_coefficient
@@ -194,13 +195,7 @@ def _closed_loop(*, engine, ecu, sensors, ma, abar, bbar, cbar, film_x, film_a, 
 
     fp_o, fpe_o, mf_o, lam_o, sens_o, ae_o, ego_o = ([0.0] * n for _ in range(7))
     for k in range(n):
-        a_k, b_k = A[k], B[k]
-        acc = C[k]
-        for j in range(nb):
-            acc += b_k[j] * u_hist[j]
-        for i in range(ny):
-            acc -= a_k[i] * y_hist[i]
-        mf = acc
+        mf = blended_output(A[k], B[k], C[k], u_hist, y_hist)
         ma_k = ma_l[k]
         lam_c = ma_k / (lth * mf) if mf * lth * AIR_LAMBDA > ma_k else AIR_LAMBDA
         state = a_lam * state + (1.0 - a_lam) * lam_c

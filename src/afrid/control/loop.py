@@ -34,7 +34,13 @@ import numpy as np
 
 from ..errors import DataError, ModelError
 from ..model import Network
-from ..simulate import blended_parameters, delayed, path_weights, simulate_path
+from ..simulate import (
+    blended_output,
+    blended_parameters,
+    delayed,
+    path_weights,
+    simulate_path,
+)
 from .controller import Controller
 
 __all__ = ["PlantSetup", "LoopRun", "NaivePI", "closed_loop", "lambda_metrics", "drive_cycle",
@@ -231,13 +237,7 @@ def _run(controller, naive, ma, mf_base, noise, abar, bbar, cbar, sa, sb, T, lth
     fp_o, mf_o, lam_o, meas_o, trim_o = (np.empty(n) for _ in range(5))
     A, B, C = abar.tolist(), bbar.tolist(), cbar.tolist()
     for k in range(n):
-        a_k, b_k = A[k], B[k]
-        acc = C[k]
-        for j in range(nb):
-            acc += b_k[j] * u_hist[j]
-        for i in range(ny):
-            acc -= a_k[i] * y_hist[i]
-        mf = acc
+        mf = blended_output(A[k], B[k], C[k], u_hist, y_hist)
         lam = ma[k] / (lth * mf) if mf > 0 else math.inf
         meas = lam + noise[k]
         if controller is not None:
