@@ -86,16 +86,6 @@ class ResidualTest:
             "resid_n": self.n,
         }
 
-    @classmethod
-    def from_quality(cls, q: Any) -> ResidualTest | None:
-        """The test stored in a model's quality mapping (``None`` if it has none)."""
-        if not q.get("resid_auto"):
-            return None
-        return cls(auto=np.asarray(q["resid_auto"], dtype=float),
-                   cross=np.asarray(q["resid_cross"], dtype=float),
-                   auto_bound=float(q["resid_auto_bound"]),
-                   cross_bound=float(q["resid_cross_bound"]), n=int(q.get("resid_n", 0)))
-
 
 def _records(x: Any) -> list[np.ndarray]:
     many = isinstance(x, (list, tuple)) and len(x) > 0 and np.ndim(x[0]) == 1

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -316,9 +316,6 @@ class Controller:
                    sample_time=meta["sample_time"], delta=meta["delta"],
                    lambda_target=meta.get("lambda_target", 1.0),
                    limit=meta.get("limit", DEFAULT_LIMIT), air=air, meta=extra)
-
-    def with_limit(self, limit: float) -> Controller:
-        return replace(self, limit=limit)
 
 
 def _point(m: LocalARX, fit: FilmFit, pi: PIDesign,
