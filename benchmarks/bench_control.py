@@ -17,7 +17,7 @@ Prints, in one run on this machine:
   scheduled controller on the blended plant between the points (midpoints of neighbouring
   operating points, where the weights mix models).
 
-Run: ``.venv/bin/python benchmarks/bench_control.py``
+Run: ``.venv/bin/python benchmarks/bench_control.py`` (``--route``: the target route only)
 """
 
 from __future__ import annotations
@@ -131,7 +131,10 @@ def route() -> None:
              "drive1.parquet"],
             ["identify", "drive1.parquet", "--cylinders", "6", "--displacement", "2771",
              "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet"],
-            ["control", "design", "--model", "net-car.parquet", "-o", "ctl-car.parquet"],
+            # the wideband's lag from its data sheet (the car's: 0.1 s) fixes the film fit's
+            # lag, so the fit can take the delay's fraction of a sample (docs/control.md)
+            ["control", "design", "--model", "net-car.parquet", "--sensor-tau", "0.1", "-o",
+             "ctl-car.parquet"],
         ]
         outs = [subprocess.run([exe, *argv], cwd=tmp, check=True, capture_output=True,
                                text=True) for argv in steps]
@@ -147,7 +150,8 @@ def route() -> None:
         x, tau = truth_car.film.at(np.array([p.ne_e]), ma)
         print(f"  {p.op} ({p.ne_e:.0f} 1/min, {p.tr_e:.3f} %): X {p.x_film:.3f} "
               f"(+-{1.96 * p.x_film_std:.3f}) tau {p.tau_film_s:.3f} "
-              f"(+-{1.96 * p.tau_film_std_s:.3f}) | X {x[0]:.3f} tau {tau[0]:.3f} | "
+              f"(+-{1.96 * p.tau_film_std_s:.3f}) delay {p.delay_s:.3f} s | X {x[0]:.3f} "
+              f"tau {tau[0]:.3f} | "
               f"{seconds.get(p.op, float('nan')):.1f} s")
     print(f"\nroute: {len(ctl.points)} points identified from the car's log; PI PM "
           f"{min(p.pm_deg for p in ctl.points):.1f}-{max(p.pm_deg for p in ctl.points):.1f} deg, "
@@ -182,4 +186,6 @@ def report(title, runs):
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    route() if sys.argv[1:] == ["--route"] else main()

@@ -82,6 +82,49 @@ def test_known_sensor_lag_is_kept_and_the_film_recovered():
     assert fit.film.tau == pytest.approx(0.4, rel=1e-6)
 
 
+FRACTIONS = [  # x, tau, whole delay, fraction, lag
+    (0.30, 0.40, 3, 0.5, 0.10),
+    (0.25, 0.37, 2, 0.52, 0.10),  # the car's R5 as the route reads it (docs/control.md)
+    (0.18, 0.25, 1, 0.2, 0.05),
+    (0.35, 0.56, 4, 0.8, 0.12),
+]
+
+
+@pytest.mark.parametrize("x, tau, n, f, lag", FRACTIONS)
+def test_film_with_a_fractional_delay_is_the_blend_of_two_whole_ones(x, tau, n, f, lag):
+    """``z^-(n+f)`` by linear interpolation: ``(1 - f)`` of the film at ``n``, ``f`` at
+    ``n + 1`` (written out per sample, independently of film_arx)."""
+    m = FilmModel(x=x, tau=tau, delay=n, sensor_tau=lag, gain=1.0, sample_time=T,
+                  frac=f).to_local_arx(u_e=0.0, y_e=0.0, ne_e=1000, tr_e=4.0)
+    want = ((1 - f) * _direct_simulation(x, tau, n, lag, 60)
+            + f * _direct_simulation(x, tau, n + 1, lag, 60))
+    np.testing.assert_allclose(m.step_response(60), want, atol=1e-12)
+    assert (m.d, m.ny, m.nu) == (n - 1, 2, 3)
+
+
+@pytest.mark.parametrize("x, tau, n, f, lag", FRACTIONS)
+def test_fit_with_a_known_lag_recovers_a_fractional_delay(x, tau, n, f, lag):
+    m = FilmModel(x=x, tau=tau, delay=n, sensor_tau=lag, gain=0.0031, sample_time=T,
+                  frac=f).to_local_arx(u_e=3.8, y_e=0.0105, ne_e=1000, tr_e=4.0)
+    fit = fit_film(m, sensor_tau=lag)
+    assert fit.film.delay == n
+    assert fit.film.frac == pytest.approx(f, abs=1e-6)
+    assert fit.film.delay_s == pytest.approx((n + f) * T, abs=1e-7)
+    assert fit.film.x == pytest.approx(x, abs=1e-6)
+    assert fit.film.tau == pytest.approx(tau, rel=1e-6)
+    assert fit.rms_percent < 1e-5
+    # a whole-sample delay (the fit with a free lag) cannot follow it: what the fraction is for
+    whole = fit_film(m)
+    assert whole.film.frac == 0.0
+    assert whole.rms_percent > 0.1
+
+
+def test_a_whole_delay_reads_as_no_fraction_with_a_known_lag():
+    m = _film_model(0.3, 0.4, 3, 0.1).to_local_arx(u_e=3.8, y_e=0.0105, ne_e=1000, tr_e=4.0)
+    fit = fit_film(m, sensor_tau=0.1)
+    assert (fit.film.delay, fit.film.frac) == (3, 0.0)
+
+
 def test_a_wrong_sensor_lag_shows_in_the_residual():
     m = _film_model(0.3, 0.4, 3, 0.1).to_local_arx(u_e=3.8, y_e=0.0105, ne_e=1000, tr_e=4.0)
     assert fit_film(m, sensor_tau=0.3).rms_percent > 0.5

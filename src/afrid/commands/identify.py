@@ -91,12 +91,12 @@ def _write_report(result, directory: str) -> None:
               show_default=True, help="Least data in a region for a model [s].")
 @click.option("--max-uncertainty", type=Number(0.0, min_open=True), default=25.0,
               show_default=True, metavar="PCT",
-              help="Largest half width of a static gain's 95 %% interval, %% of the gain.")
+              help="Largest half width of a static gain's 95 % interval, % of the gain.")
 @click.option("--report", "report_dir", default=None, metavar="DIR",
               help="Write report.md and its figures (holdout.png, occupancy.png) into DIR "
                    "(created if missing).")
 @click.option("--force", is_flag=True,
-              help="Write the network even when its held-out fit is below 0 %%.")
+              help="Write the network even when its held-out fit is below 0 %.")
 @handle_errors
 def command(log_paths, output, grids, cylinders, displacement, injector_flow, dead_time,
             fuel_density, holdout, validate_paths, min_seconds, max_uncertainty, report_dir,

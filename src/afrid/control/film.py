@@ -4,12 +4,20 @@ Fuel path (docs/control.md). A fuel-path local model maps the pulse width to the
 that reaches the cylinder as the lambda sensor sees it. Its step response is fitted by least
 squares with the smallest physical model that carries the dynamics an ECU compensates:
 
-    G(z) = K (1 - s) z^-n [(1 - X) + (X - a) z^-1] / ((1 - a z^-1)(1 - s z^-1))
+    G(z) = K (1 - s) z^-n [(1 - f) + f z^-1] [(1 - X) + (X - a) z^-1] / ((1 - a z^-1)(1 - s z^-1))
 
 - the X-tau (Aquino) film per model sample: a fraction ``X`` of the injected fuel goes to the
   wall, the film evaporates with ``a = exp(-T / tau)``; its step response is ``1 - X a^k``,
   the exact sampling of the continuous Aquino model;
-- a pure transport delay of ``n >= 1`` samples (``delay_s = n T``);
+- a transport delay of ``n + f`` samples (``n >= 1`` whole, ``0 <= f < 1`` the fraction, by
+  linear interpolation between ``z^-n`` and ``z^-(n+1)``; ``delay_s = (n + f) T``): a real
+  transport delay is no whole number of samples, and a log resampled to the model grid moves
+  a held ECU output (the pulse width) by part of a sample (docs/control.md). Without the
+  fraction the fit reads the split first taps as a direct share ``1 - X`` and a fast film.
+  The fraction is fitted when the sensor lag is given (``sensor_tau=``): a free lag and a
+  fraction both smear the first samples, and one step response does not tell them apart
+  (measured on the published models: with both free, OP7 reads as a 0.31 s lag with no
+  film); with a free lag the delay is whole (``f = 0``);
 - a first-order sensor lag ``s = exp(-T / sensor_tau)`` with direct feed-through, the exact
   sampling of ``1 / (sensor_tau p + 1)`` seen by a sensor that is read at the sample.
 
@@ -70,14 +78,16 @@ class FilmModel:
     tau : float
         Evaporation time constant of the film [s].
     delay : int
-        Transport delay in samples (``>= 1``: the network's models have no direct
-        feed-through).
+        Whole part of the transport delay in samples (``>= 1``: the network's models have
+        no direct feed-through).
     sensor_tau : float
         Time constant of the sensor lag [s] (0: no lag).
     gain : float
         Static gain [g/cyl per ms].
     sample_time : float
         Model sample time [s].
+    frac : float
+        Fraction of a sample the transport delay has beyond ``delay``, ``0 <= frac < 1``.
 
     Examples
     --------
@@ -93,6 +103,7 @@ class FilmModel:
     sensor_tau: float
     gain: float
     sample_time: float
+    frac: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.x) and 0.0 <= self.x < 1.0):
@@ -102,6 +113,8 @@ class FilmModel:
         non_negative(self.sensor_tau, "sensor_tau", error=ModelError)
         if int(self.delay) != self.delay or self.delay < 1:
             raise ModelError(f"delay must be a whole number of samples >= 1, got {self.delay!r}")
+        if not (math.isfinite(self.frac) and 0.0 <= self.frac < 1.0):
+            raise ModelError(f"frac must be in [0, 1), got {self.frac!r}")
 
     @property
     def film_pole(self) -> float:
@@ -113,11 +126,12 @@ class FilmModel:
 
     @property
     def delay_s(self) -> float:
-        return self.delay * self.sample_time
+        return (self.delay + self.frac) * self.sample_time
 
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
         """ARX ``a`` (2 coefficients) and ``b`` (with ``delay - 1`` leading zeros)."""
-        return film_arx(self.x, self.film_pole, self.sensor_pole, self.delay, self.gain)
+        return film_arx(self.x, self.film_pole, self.sensor_pole, self.delay, self.gain,
+                        self.frac)
 
     def to_local_arx(self, *, u_e: float, y_e: float, ne_e: float, tr_e: float,
                      op: str = "") -> LocalARX:
@@ -127,12 +141,18 @@ class FilmModel:
                         op=op, path="fuel", sample_time=self.sample_time)
 
 
-def film_arx(x: float, a: float, s: float, n: int, gain: float) -> tuple[np.ndarray, np.ndarray]:
-    """ARX coefficients of film (``x``, pole ``a``), lag (pole ``s``), delay ``n``, gain."""
+def film_arx(x: float, a: float, s: float, n: int, gain: float, frac: float = 0.0
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """ARX coefficients of film (``x``, pole ``a``), lag (pole ``s``), delay ``n + frac``, gain.
+
+    ``b`` has ``n - 1`` leading zeros and two taps (three with a fraction).
+    """
     den = np.array([-(a + s), a * s])
     b = np.zeros(n + 1)
     b[n - 1] = gain * (1.0 - s) * (1.0 - x)
     b[n] = gain * (1.0 - s) * (x - a)
+    if frac > 0.0:
+        b = np.concatenate((b * (1.0 - frac), [0.0])) + np.concatenate(([0.0], b * frac))
     return den, b
 
 
@@ -184,22 +204,32 @@ class FilmFit:
     tau_std: float
     sensor_tau_std: float
     sensor_tau_fixed: bool
+    frac_std: float = math.nan
+
+
+def _film_step(p: np.ndarray, n: int, s_fixed: float | None, N: int) -> np.ndarray:
+    """Unit step response of the fit parameters ``(x, a, r, f)`` over ``N`` samples."""
+    x, a, r, f = p
+    s = r * a if s_fixed is None else s_fixed
+    den, b = film_arx(x, a, s, n, 1.0, f)
+    return lfilter(np.concatenate(([0.0], b)), np.concatenate(([1.0], den)), np.ones(N))
 
 
 def _film_residual(p: np.ndarray, target: np.ndarray, n: int, s_fixed: float | None):
-    x, a, r = p
-    s = r * a if s_fixed is None else s_fixed
-    den, b = film_arx(x, a, s, n, 1.0)
-    return lfilter(np.concatenate(([0.0], b)), np.concatenate(([1.0], den)),
-                   np.ones(target.size)) - target
+    return _film_step(p, n, s_fixed, target.size) - target
+
+
+#: the delay fractions of the start grid (the refinement moves the fraction freely in [0, 1))
+_FRACS = np.array([0.0, 0.25, 0.5, 0.75])
 
 
 def _grid_start(target: np.ndarray, n: int, s_fixed: float | None, T: float) -> np.ndarray:
-    """The best ``(x, a, r)`` on a grid of film and lag poles, ``x`` by linear least squares.
+    """The best ``(x, a, r, f)`` on a grid of film and lag poles and delay fractions, ``x`` by
+    linear least squares.
 
-    For given poles the response is linear in ``x``, so the grid needs only the poles; it
-    gives the local refinement a start in the right basin (the poles' ordering is otherwise
-    a matter of where the optimiser starts).
+    For given poles and fraction the response is linear in ``x``, so the grid needs only
+    those; it gives the local refinement a start in the right basin (the poles' ordering is
+    otherwise a matter of where the optimiser starts).
     """
     taus = np.geomspace(0.2 * T, 50.0 * T, 48)
     a = np.exp(-T / taus)
@@ -214,19 +244,47 @@ def _grid_start(target: np.ndarray, n: int, s_fixed: float | None, T: float) -> 
     h1 = np.vstack([np.zeros((1, A.size)), h[:-1]])
     base = (1.0 - S) * (h - A * h1)  # the response at x = 0
     slope = (1.0 - S) * (h1 - h)  # d response / dx
+
+    def later(v: np.ndarray) -> np.ndarray:  # one sample later
+        return np.vstack([np.zeros((1, v.shape[1])), v[:-1]])
+
+    # the fraction f blends the response with itself one sample later: every f at once (with
+    # a given lag only: a free lag and the fraction both smear the first samples)
+    fracs = _FRACS if s_fixed is not None else _FRACS[:1]
+    base = np.hstack([(1.0 - f) * base + f * later(base) for f in fracs])
+    slope = np.hstack([(1.0 - f) * slope + f * later(slope) for f in fracs])
     x = np.clip(np.sum(slope * (target[:, None] - base), axis=0)
                 / np.maximum(np.sum(slope**2, axis=0), 1e-300), 0.0, 0.999)
     cost = np.sum((base + x * slope - target[:, None]) ** 2, axis=0)
     i = int(np.argmin(cost))
-    return np.array([x[i], A[i], 0.0 if s_fixed is not None else R[i]]), float(cost[i])
+    j = i % A.size
+    return (np.array([x[i], A[j], 0.0 if s_fixed is not None else R[j], fracs[i // A.size]]),
+            float(cost[i]))
+
+
+#: upper bound of the delay fraction (at 1 the delay is the next whole one, fitted as such)
+_FRAC_MAX = 1.0 - 1e-9
 
 
 def _refine(target: np.ndarray, n: int, s_fixed: float | None, p0: np.ndarray):
-    lo = [0.0, _POLE_MIN, 0.0]
-    hi = [0.999, _POLE_MAX, 1.0]
-    p0 = np.clip(p0, np.array(lo) + 1e-12, np.array(hi) - 1e-12)
-    return least_squares(_film_residual, p0, bounds=(lo, hi), args=(target, n, s_fixed),
+    """Least squares from ``p0``: with a free sensor lag, a whole-sample delay; with a given
+    lag, once with the delay fraction free and once with none, and the better of the two.
+
+    A fraction of zero lies on the bound, where the bounded solver stops short of the
+    optimum by about 1e-5 in ``x``: the fit without a fraction reaches a whole-sample delay
+    to the solver's precision, and whichever fits better is kept.
+    """
+    lo = np.array([0.0, _POLE_MIN, 0.0, 0.0])
+    hi = np.array([0.999, _POLE_MAX, 1.0, _FRAC_MAX])
+    p0 = np.clip(p0, lo + 1e-12, hi - 1e-12)
+    whole = least_squares(lambda q: _film_residual(np.append(q, 0.0), target, n, s_fixed),
+                          p0[:3], bounds=(lo[:3], hi[:3]), xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    whole.x = np.append(whole.x, 0.0)
+    if s_fixed is None:
+        return whole
+    free = least_squares(_film_residual, p0, bounds=(lo, hi), args=(target, n, s_fixed),
                          xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    return whole if whole.cost <= free.cost else free
 
 
 def _free_parameters(model: LocalARX) -> tuple[np.ndarray, np.ndarray | None]:
@@ -255,18 +313,18 @@ def _free_parameters(model: LocalARX) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def _physical(p: np.ndarray, s_fixed: float | None, T: float) -> np.ndarray:
-    """``(x, tau, sensor_tau)`` from the fit parameters ``(x, a, r)``."""
-    x, a, r = p
+    """``(x, tau, sensor_tau, f)`` from the fit parameters ``(x, a, r, f)``."""
+    x, a, r, f = p
     s = r * a if s_fixed is None else s_fixed
-    return np.array([x, -T / math.log(a), (-T / math.log(s)) if s > 0 else 0.0])
+    return np.array([x, -T / math.log(a), (-T / math.log(s)) if s > 0 else 0.0, f])
 
 
 def _delta_method(model: LocalARX, fit_p: np.ndarray, n: int, s_fixed: float | None,
                   horizon: int) -> np.ndarray:
-    """Standard deviations of ``(x, tau, sensor_tau)`` (NaN without model covariance)."""
+    """Standard deviations of ``(x, tau, sensor_tau, f)`` (NaN without model covariance)."""
     p, cov_p = _free_parameters(model)
     if cov_p is None:
-        return np.full(3, np.nan)
+        return np.full(4, np.nan)
     T = model.sample_time
     ny, d = model.ny, model.d
 
@@ -278,13 +336,13 @@ def _delta_method(model: LocalARX, fit_p: np.ndarray, n: int, s_fixed: float | N
     h = 1e-6 * np.maximum(np.abs(p), 1e-6)
     G = np.column_stack([(g(p + e) - g(p - e)) / (2 * hi) for e, hi in
                          zip(np.diag(h), h, strict=True)])
-    # Jacobian of the film step response in physical units (x, tau, sensor_tau)
+    # Jacobian of the film step response in physical units (x, tau, sensor_tau, f)
     theta = _physical(fit_p, s_fixed, T)
-    free = [0, 1] if s_fixed is not None else [0, 1, 2]
+    free = [0, 1, 3] if s_fixed is not None else [0, 1, 2]
 
     def film_step(th: np.ndarray) -> np.ndarray:
         s = math.exp(-T / th[2]) if (s_fixed is None and th[2] > 0) else (s_fixed or 0.0)
-        den, b = film_arx(th[0], math.exp(-T / th[1]), s, n, 1.0)
+        den, b = film_arx(th[0], math.exp(-T / th[1]), s, n, 1.0, th[3])
         return lfilter(np.concatenate(([0.0], b)), np.concatenate(([1.0], den)),
                        np.ones(horizon))
 
@@ -298,7 +356,7 @@ def _delta_method(model: LocalARX, fit_p: np.ndarray, n: int, s_fixed: float | N
     J = np.column_stack(J)
     S = np.linalg.lstsq(J, G, rcond=None)[0]  # d theta / d p
     cov = S @ cov_p @ S.T
-    out = np.full(3, 0.0 if s_fixed is not None else np.nan)
+    out = np.zeros(4)  # a given lag (and the whole delay that goes with a free one) is exact
     out[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return out
 
@@ -349,15 +407,15 @@ def fit_film(model: LocalARX, *, sensor_tau: float | None = None) -> FilmFit:
         res = _refine(target, n, s_fixed, p0)
         if best is None or res.cost < best.cost - 1e-15:
             best_n, best = n, res
-    x, tau, s_tau = _physical(best.x, s_fixed, T)
+    x, tau, s_tau, frac = _physical(best.x, s_fixed, T)
     film = FilmModel(x=float(x), tau=float(tau), delay=int(best_n),
                      sensor_tau=float(s_tau if s_fixed is None else sensor_tau),
-                     gain=model.static_gain, sample_time=T)
+                     gain=model.static_gain, sample_time=T, frac=float(frac))
     rms = 100.0 * float(np.sqrt(np.mean(best.fun**2)))
     std = _delta_method(model, best.x, best_n, s_fixed, horizon)
     return FilmFit(film=film, rms_percent=rms, horizon=horizon, x_std=float(std[0]),
                    tau_std=float(std[1]), sensor_tau_std=float(std[2]),
-                   sensor_tau_fixed=s_fixed is not None)
+                   sensor_tau_fixed=s_fixed is not None, frac_std=float(std[3]))
 
 
 @dataclass(frozen=True, kw_only=True)
