@@ -109,11 +109,15 @@ def main() -> None:
             Engine(network=net, film=Film()), ne, tr, ctl, seed=seed))),
     ):
         report(title, runs)
-    route()
+    route("film")
+    route("arx")
 
 
-def route() -> None:
-    """The issue's route through the command line, then the held-out drives in process."""
+def route(fuel_model: str = "film") -> None:
+    """The issue's route through the command line, then the held-out drives in process.
+
+    ``fuel_model``: identify's fuel path, ``film`` (the X-tau film, ``--fuel-model film
+    --sensor-tau 0.1``) or ``arx`` (the black box, read as a film by the design)."""
     import os
     import re
     import subprocess
@@ -130,7 +134,9 @@ def route() -> None:
             ["import", "drive1.mlg", "--keep", "MAP,Gego,DFCO,CLT", "--rate", "10", "-o",
              "drive1.parquet"],
             ["identify", "drive1.parquet", "--cylinders", "6", "--displacement", "2771",
-             "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet"],
+             "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet",
+             *(["--fuel-model", "film", "--sensor-tau", "0.1"] if fuel_model == "film"
+               else [])],
             # the wideband's lag from its data sheet (the car's: 0.1 s) fixes the film fit's
             # lag, so the fit can take the delay's fraction of a sample (docs/control.md)
             ["control", "design", "--model", "net-car.parquet", "--sensor-tau", "0.1", "-o",
@@ -143,8 +149,8 @@ def route() -> None:
     seconds = {m[1]: float(m[2]) for m in re.finditer(
         r"^\s+(R\d+) \([^)]*\): ([\d.]+) s", outs[2].stdout + outs[2].stderr, re.M)}
     truth_car = Engine(network=bench_engine(), film=Film())
-    print("\nroute, per point: identified X, tau [s] (95 % interval) | the car's film there "
-          "| seconds of the log in the region")
+    print(f"\nroute (identify --fuel-model {fuel_model}), per point: identified X, tau [s] "
+          "(95 % interval) | the car's film there | seconds of the log in the region")
     for p in ctl.points:
         ma = steady_air(truth_car, np.array([p.ne_e]), np.array([p.tr_e]))
         x, tau = truth_car.film.at(np.array([p.ne_e]), ma)
@@ -161,7 +167,8 @@ def route() -> None:
           f"tau {min(p.tau_film_s for p in ctl.points):.2f}-"
           f"{max(p.tau_film_s for p in ctl.points):.2f} s (the car's film: X 0.18-0.35, "
           "tau 0.25-0.56 s)")
-    report("virtual car with film, controller from its own log", lambda ne, tr, seed: compare(
+    report(f"virtual car with film, controller from its own log (fuel model {fuel_model})",
+           lambda ne, tr, seed: compare(
         *car_closed_loop(Engine(network=bench_engine(), film=Film()), ne, tr, ctl, seed=seed)))
 
 
@@ -188,4 +195,8 @@ def report(title, runs):
 if __name__ == "__main__":
     import sys
 
-    route() if sys.argv[1:] == ["--route"] else main()
+    if sys.argv[1:] == ["--route"]:
+        route("film")
+        route("arx")
+    else:
+        main()

@@ -281,3 +281,78 @@ def test_a_mostly_idle_real_log_is_refused_with_its_reasons(tmp_path):
     assert "no region gave an air-path model" in res.output
     assert "lambda at sensor limit" in res.output  # pinned at 0.503 on this log
     assert "none" in (tmp_path / "rep" / "report.md").read_text()
+
+
+# --- the film as the fuel path (--fuel-model film) ------------------------------------------
+@pytest.fixture(scope="module")
+def steady_film_log(tmp_path_factory):
+    """The virtual car with its X-tau film held at 1500 1/min and 6.25 % for 200 s with a
+    +-3 % fuel-trim PRBS, through its logger (15 Hz ``.mlg``) and ``afrid import --rate 10``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from afrid.files import read_table
+
+    d = tmp_path_factory.mktemp("film")
+    pq.write_table(pa.table({"time": [0.0, 200.0], "ne": [1500.0, 1500.0],
+                             "tr": [6.25, 6.25]}), d / "steady.parquet")
+    runner = CliRunner()
+    for argv in (["synth", "--drive", "--film", "--cycle", str(d / "steady.parquet"),
+                  "--fuel-trim-prbs", "3", "--seed", "1", "-o", str(d / "st.mlg")],
+                 ["import", str(d / "st.mlg"), "--keep", "MAP,Gego,DFCO,CLT", "--rate", "10",
+                  "-o", str(d / "st.parquet")]):
+        res = runner.invoke(main, argv)
+        assert res.exit_code == 0, res.output
+    return drive_logs(read_table(d / "st.parquet", kind=("signals",)))
+
+
+def test_film_fuel_path_reads_the_cars_film(steady_film_log):
+    """The car's film at the point: X 0.252, tau 0.370 s; its first effect after 3 samples,
+    half a sample earlier in the imported log (docs/control.md). Measured: X 0.279 +- 0.020,
+    tau 0.317 +- 0.059 s (95 %), delay 2.42 samples; the black box on the same log (ny 2,
+    nu 2) reads through control.film X 0.281, tau 0.203 s. Asked: the issue's X +-0.05, tau
+    +-20 %, the true tau inside the interval; control.film reads the identified film back to
+    its own precision."""
+    from afrid.car.engine import Engine, Film, steady_air
+    from afrid.control.film import fit_film
+    from afrid.identify import RegionSettings
+    from afrid.paper import bench_engine
+
+    car = Engine(network=bench_engine(), film=Film())
+    x_true, tau_true = (v[0] for v in car.film.at(np.array([1500.0]),
+                                                  steady_air(car, np.array([1500.0]),
+                                                             np.array([6.25]))))
+    grid = parse_grid(["ne=1500:tr=6.25"])
+    film = identify_network(steady_film_log, facts=EngineFacts(**FACTS), grid=grid,
+                            settings=RegionSettings(fuel_model="film", sensor_tau=0.1))
+    box = identify_network(steady_film_log, facts=EngineFacts(**FACTS), grid=grid)
+    m = film.regions[0].models["fuel"]
+    q = m.quality
+    assert (m.ny, m.nu) == (2, 3) and film.regions[0].joint.method == "oe-film"
+    assert q["film_x"] == pytest.approx(x_true, abs=0.05)
+    assert q["film_tau_s"] == pytest.approx(tau_true, rel=0.20)
+    assert abs(q["film_tau_s"] - tau_true) < 1.96 * q["film_tau_std_s"]
+    assert 0.2 < q["film_delay_s"] < 0.3  # 2-3 samples
+    back = fit_film(m, sensor_tau=0.1)
+    assert back.film.x == pytest.approx(q["film_x"], abs=1e-4)
+    assert back.film.tau == pytest.approx(q["film_tau_s"], rel=1e-4)
+    # the full covariance travels with the model: control.film's intervals from it
+    assert len(q["cov"]) == m.n_params**2 and math.isfinite(back.tau_std)
+    # the black box misreads the same film (the reason for the film model)
+    bb = fit_film(box.regions[0].models["fuel"], sensor_tau=0.1).film
+    assert bb.tau < 0.8 * tau_true
+
+
+def test_film_fuel_model_needs_the_sensor_lag():
+    from afrid.errors import DesignError
+    from afrid.identify import RegionSettings
+
+    with pytest.raises(DesignError, match="sensor-tau"):
+        RegionSettings(fuel_model="film")
+    with pytest.raises(DesignError, match="film only"):
+        RegionSettings(sensor_tau=0.1)
+    res = CliRunner().invoke(main, ["identify", "x.parquet", "--fuel-model", "film",
+                                    "--cylinders", "6", "--displacement", "2771",
+                                    "--injector-flow", "258.64", "--dead-time", "0.4", "-o",
+                                    "out.parquet"])
+    assert res.exit_code == 2 and "--sensor-tau" in res.output

@@ -17,6 +17,8 @@ _EXAMPLES = examples(
     "afrid identify drive1.parquet --grid ne=1000:tr=3.9,4.6,5.5 \\",
     "    --grid ne=1500:tr=5.7,6.3,7.2 --grid ne=2000:tr=7.1,7.8,9 --cylinders 6 \\",
     "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet",
+    "afrid identify drive1.parquet --fuel-model film --sensor-tau 0.1 --cylinders 6 \\",
+    "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 -o film.parquet",
     "afrid inspect --model net.parquet",
 )
 
@@ -29,7 +31,12 @@ def _region_line(r) -> str:
             parts.append(f"{path}: no model")
         else:
             q = m.quality
-            parts.append(f"{path} gain {q['gain']:.4g} +- {1.96 * q['gain_std']:.2g}")
+            film = ""
+            if "film_x" in q:
+                film = (f" (film X {q['film_x']:.3f} +- {1.96 * q['film_x_std']:.2g}, tau "
+                        f"{q['film_tau_s']:.3f} +- {1.96 * q['film_tau_std_s']:.2g} s, delay "
+                        f"{q['film_delay_s']:.3f} s)")
+            parts.append(f"{path} gain {q['gain']:.4g} +- {1.96 * q['gain_std']:.2g}{film}")
     fit = r.figures.get("fit_holdout")
     tail = f", held-out local fit {fit:.1f} %" if fit is not None else ""
     return f"{r.point.describe()}: {r.seconds:.1f} s, {'; '.join(parts)}{tail}"
@@ -92,6 +99,14 @@ def _write_report(result, directory: str) -> None:
 @click.option("--max-uncertainty", type=Number(0.0, min_open=True), default=25.0,
               show_default=True, metavar="PCT",
               help="Largest half width of a static gain's 95 % interval, % of the gain.")
+@click.option("--fuel-model", type=click.Choice(["arx", "film"]), default="arx",
+              show_default=True,
+              help="The fuel path's local model: 'arx' (black box, order and delays by the "
+                   "structure search) or 'film' (the X-tau wall film behind a fractional "
+                   "delay and the sensor lag, fitted by output error; needs --sensor-tau).")
+@click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
+              help="The lambda sensor's lag [s] (its data sheet; about 0.1 for a wideband): "
+                   "for --fuel-model film.")
 @click.option("--report", "report_dir", default=None, metavar="DIR",
               help="Write report.md and its figures (holdout.png, occupancy.png) into DIR "
                    "(created if missing).")
@@ -99,8 +114,8 @@ def _write_report(result, directory: str) -> None:
               help="Write the network even when its held-out fit is below 0 %.")
 @handle_errors
 def command(log_paths, output, grids, cylinders, displacement, injector_flow, dead_time,
-            fuel_density, holdout, validate_paths, min_seconds, max_uncertainty, report_dir,
-            force) -> None:
+            fuel_density, holdout, validate_paths, min_seconds, max_uncertainty, fuel_model,
+            sensor_tau, report_dir, force) -> None:
     """Identify the AFR network from imported drive logs (afrid import).
 
     Counts running, fuelled, warm data with the lambda sensor in range; finds the regions
@@ -110,6 +125,11 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
     model, and the reason. Writes a network file for simulate, inspect, validate, scenario.
     """
     check_outputs({"-o": output}, inputs=(*log_paths, *validate_paths), plot_dir=report_dir)
+    if fuel_model == "film" and sensor_tau is None:
+        raise click.UsageError("--fuel-model film needs --sensor-tau, the lambda sensor's lag "
+                               "from its data sheet (about 0.1 s for a wideband)")
+    if fuel_model != "film" and sensor_tau is not None:
+        raise click.UsageError("--sensor-tau is for --fuel-model film only")
     from ..errors import IdentificationError
     from ..files import display_name, read_table
     from ..identify import RegionSettings, drive_logs, identify_network, parse_grid, require_facts
@@ -119,7 +139,8 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
                           injector_flow=injector_flow, dead_time=dead_time,
                           fuel_density=fuel_density)
     grid = parse_grid(grids) if grids else None
-    settings = RegionSettings(min_seconds=min_seconds, max_uncertainty=max_uncertainty / 100)
+    settings = RegionSettings(min_seconds=min_seconds, max_uncertainty=max_uncertainty / 100,
+                              fuel_model=fuel_model, sensor_tau=sensor_tau)
     logs = [lg for p in log_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
     val = ([lg for p in validate_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
            if validate_paths else None)

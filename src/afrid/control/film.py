@@ -51,6 +51,7 @@ from scipy.signal import lfilter
 from ..errors import ModelError
 from ..model import LocalARX
 from ..validators import non_negative
+from ..wallfilm import film_arx
 
 __all__ = ["FilmModel", "FilmFit", "ManifoldFit", "fit_film", "fit_manifold", "step_horizon",
            "film_arx", "Z95"]
@@ -139,21 +140,6 @@ class FilmModel:
         a, b = self.coefficients()
         return LocalARX(a=a, b=b, d=self.delay - 1, u_e=u_e, y_e=y_e, ne_e=ne_e, tr_e=tr_e,
                         op=op, path="fuel", sample_time=self.sample_time)
-
-
-def film_arx(x: float, a: float, s: float, n: int, gain: float, frac: float = 0.0
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """ARX coefficients of film (``x``, pole ``a``), lag (pole ``s``), delay ``n + frac``, gain.
-
-    ``b`` has ``n - 1`` leading zeros and two taps (three with a fraction).
-    """
-    den = np.array([-(a + s), a * s])
-    b = np.zeros(n + 1)
-    b[n - 1] = gain * (1.0 - s) * (1.0 - x)
-    b[n] = gain * (1.0 - s) * (x - a)
-    if frac > 0.0:
-        b = np.concatenate((b * (1.0 - frac), [0.0])) + np.concatenate(([0.0], b * frac))
-    return den, b
 
 
 def _unit_step(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:

@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import IdentificationError
+from ..errors import DesignError, IdentificationError
 from ..model import LocalARX
 from ..paths import LTH
+from ..validators import non_negative
 from .data import DriveLog, stretches, warm_start
 from .facts import EngineFacts
 from .regions import GridPoint
@@ -35,6 +36,7 @@ from .twoinput import (
     TwoInputModel,
     _residuals,
     _scored_y,
+    fit_film_fuel,
     fit_percent,
     fit_two_input,
     pole_limit,
@@ -62,11 +64,28 @@ class RegionSettings:
     ny: tuple[int, int] = (1, 3)
     nu: tuple[int, int] = (1, 2)
     d_max_seconds: float = 0.7
+    #: the fuel path's local model: ``"arx"`` (black box, the structure search's) or
+    #: ``"film"`` (the X-tau film behind a fractional delay and the lag ``sensor_tau`` [s])
+    fuel_model: str = "arx"
+    sensor_tau: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.fuel_model not in ("arx", "film"):
+            raise DesignError(f"fuel model must be 'arx' or 'film', got {self.fuel_model!r}")
+        if self.fuel_model == "film":
+            if self.sensor_tau is None:
+                raise DesignError("the film fuel model needs the lambda sensor's lag "
+                                  "(--sensor-tau, from its data sheet: about 0.1 s for a "
+                                  "wideband)")
+            non_negative(self.sensor_tau, "--sensor-tau", error=DesignError)
+        elif self.sensor_tau is not None:
+            raise DesignError("--sensor-tau is for --fuel-model film only")
 
     def to_meta(self) -> dict[str, Any]:
         return {"min_seconds": self.min_seconds, "min_stretch_s": self.min_stretch,
                 "warm_s": self.warm, "max_uncertainty": self.max_uncertainty,
-                "ny": list(self.ny), "nu": list(self.nu), "d_max_s": self.d_max_seconds}
+                "ny": list(self.ny), "nu": list(self.nu), "d_max_s": self.d_max_seconds,
+                "fuel_model": self.fuel_model, "sensor_tau_s": self.sensor_tau}
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -171,9 +190,18 @@ def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
     sign = 1.0 if path == "air" else -1.0
     u_e = steady["tr_e"] if path == "air" else steady["fp_e"]
     g_rel, g_rel_sd = joint.gain(path), joint.gain_std(path)
+    # the covariance of [a, b (free)] with b in the model's units (sign and mass scale)
+    unit = np.r_[np.ones(a.size), np.full(joint.path_cov(path).shape[0] - a.size, sign * scale)]
+    cov = joint.path_cov(path) * np.outer(unit, unit)
     q = {**quality, "a_std": a_std.tolist(), "b_std": (scale * b_std).tolist(),
          "gain": sign * scale * g_rel, "gain_std": scale * g_rel_sd,
-         "gain_rel": g_rel, "gain_rel_std": g_rel_sd, "max_pole": joint.max_pole(path)}
+         "gain_rel": g_rel, "gain_rel_std": g_rel_sd, "max_pole": joint.max_pole(path),
+         "cov": cov.reshape(-1).tolist()}
+    if path == "fuel" and joint.film:
+        f = joint.film
+        q.update({"film_x": f["x"], "film_x_std": f["x_std"], "film_tau_s": f["tau"],
+                  "film_tau_std_s": f["tau_std"],
+                  "film_delay_s": (f["delay"] + f["frac"]) * sample_time})
     return LocalARX(a=a, b=sign * scale * b, d=joint.structure.d_air if path == "air"
                     else joint.structure.d_fuel, u_e=u_e,
                     y_e=steady["ma_e"] if path == "air" else steady["mf_e"],
@@ -218,6 +246,10 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
             est, sel, ny=settings.ny, nu=settings.nu,
             d_max=max(1, int(round(settings.d_max_seconds / ts))), sample_time=ts)
         joint = fit_two_input(records, structure, sample_time=ts)
+        if settings.fuel_model == "film":
+            joint = fit_film_fuel(records, joint, sample_time=ts,
+                                  sensor_tau=float(settings.sensor_tau or 0.0),
+                                  d_max=max(1, int(round(settings.d_max_seconds / ts))))
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     figures: dict[str, Any] = {

@@ -49,7 +49,7 @@ from ..errors import IdentificationError
 
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
            "Structure", "TwoInputModel", "search_two_input", "fit_two_input", "simulate_record",
-           "fit_percent"]
+           "fit_percent", "fit_film_fuel", "FILM_TAUS", "FILM_FRACS"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
 HAC_SECONDS = 2.0
@@ -85,13 +85,22 @@ class Record:
 
 @dataclass(frozen=True, kw_only=True)
 class Structure:
-    """Orders and delays: a common ``ny`` (one per path after refinement), per input ``nu, d``."""
+    """Orders and delays: a common ``ny`` (one per path after refinement), per input ``nu, d``.
+
+    ``ny_fuel`` is the fuel path's own order where it differs (the film of
+    :func:`fit_film_fuel`: 2); ``None``: ``ny``.
+    """
 
     ny: int
     nu_air: int
     d_air: int
     nu_fuel: int
     d_fuel: int
+    ny_fuel: int | None = None
+
+    @property
+    def fuel_ny(self) -> int:
+        return self.ny if self.ny_fuel is None else self.ny_fuel
 
     @property
     def n_params(self) -> int:
@@ -108,6 +117,9 @@ class TwoInputModel:
 
     ``theta = [a_air, b_air (free), a_fuel, b_fuel (free)]`` and ``cov`` its covariance; with
     ``method == "arx"`` both paths share ``a`` (the covariance then has ``ny`` a-rows once).
+    With ``method == "oe-film"`` the fuel path is the X-tau film of :func:`fit_film_fuel`,
+    ``film`` its physical parameters and their standard deviations, and ``cov`` the
+    covariance of the coefficients that follows from theirs.
     """
 
     structure: Structure
@@ -121,6 +133,7 @@ class TwoInputModel:
     n_rows: int
     cond: float
     jackknife: Mapping[str, float] = field(default_factory=dict)
+    film: Mapping[str, float] = field(default_factory=dict)
 
     def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
@@ -131,10 +144,15 @@ class TwoInputModel:
             a = slice(0, s.ny)
             return {"air": (a, slice(s.ny, s.ny + s.nu_air)),
                     "fuel": (a, slice(s.ny + s.nu_air, s.n_params))}
-        p_air = s.ny + s.nu_air
+        p_air, nf = s.ny + s.nu_air, s.fuel_ny
         return {"air": (slice(0, s.ny), slice(s.ny, p_air)),
-                "fuel": (slice(p_air, p_air + s.ny), slice(p_air + s.ny, p_air + s.ny
-                                                           + s.nu_fuel))}
+                "fuel": (slice(p_air, p_air + nf), slice(p_air + nf, p_air + nf + s.nu_fuel))}
+
+    def path_cov(self, path: str) -> np.ndarray:
+        """Covariance of the path's ``[a, b (free)]``, the order of ``LocalARX`` parameters."""
+        sa, sb = self._blocks()[path]
+        idx = np.r_[np.arange(sa.start, sa.stop), np.arange(sb.start, sb.stop)]
+        return self.cov[np.ix_(idx, idx)]
 
     def gain(self, path: str) -> float:
         """Static gain of the path: relative lambda per unit of its input."""
@@ -471,23 +489,29 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
             coef, x, method = cand, res.x, "oe"
     z = x if method == "oe" else theta
     wrap = (lambda q: _unpack(q, s)) if method == "oe" else (lambda q: _split(q, s))
+    e, jac, cov, dof = _sandwich(wrap, z, batch, offsets, sample_time,
+                                 "the two inputs move together")
+    model = TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
+                          b_fuel=coef[3], cov=cov, method=method, sigma2=float(e @ e) / dof,
+                          n_rows=int(e.size), cond=float(cond))
+    return replace(model, jackknife=_jackknife(model, jac, e, batch.counts.tolist()))
+
+
+def _sandwich(wrap, z: np.ndarray, batch: _Batch, offsets: bool, sample_time: float,
+              singular: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Residuals, their Jacobian, the Newey-West sandwich covariance of ``z`` and the degrees
+    of freedom, for the coefficients ``wrap(z)`` (``singular`` begins the error's message)."""
     e = _residuals(wrap(z), batch, offsets)
     jac = _jacobian(lambda q: _residuals(wrap(q), batch, offsets), z, e)
-    n_off = len(records) if offsets else 0
+    n_off = batch.counts.size if offsets else 0
     dof = max(e.size - z.size - n_off, 1)
-    sigma2 = float(e @ e) / dof
-    lengths = batch.counts.tolist()
     window = max(1, int(round(HAC_SECONDS / sample_time)))
     try:
         bread = np.linalg.inv(jac.T @ jac)
     except np.linalg.LinAlgError:
-        raise IdentificationError("the two inputs move together: the information matrix is "
-                                  "singular") from None
-    cov = bread @ _hac(jac, e, lengths, window) @ bread * (e.size / dof)
-    model = TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
-                          b_fuel=coef[3], cov=cov, method=method, sigma2=sigma2,
-                          n_rows=int(e.size), cond=float(cond))
-    return replace(model, jackknife=_jackknife(model, jac, e, lengths))
+        raise IdentificationError(f"{singular}: the information matrix is singular") from None
+    cov = bread @ _hac(jac, e, batch.counts.tolist(), window) @ bread * (e.size / dof)
+    return e, jac, cov, dof
 
 
 def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
@@ -502,7 +526,8 @@ def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
 
 
 def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
-               lengths: Sequence[int], groups: int = JACKKNIFE_GROUPS) -> dict[str, float]:
+               lengths: Sequence[int], groups: int = JACKKNIFE_GROUPS,
+               coef_jac: np.ndarray | None = None) -> dict[str, float]:
     """Delete-a-group jackknife standard deviations of the static gains, linearised.
 
     The records (in time order) are dealt into ``groups`` groups; leaving group ``g`` out
@@ -510,6 +535,9 @@ def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
     full fit has ``J^T e = 0``), so no refit is needed. The jackknife sees what changes from
     one visit of the region to the next (a VE error, a slightly other operating point, the
     curvature of the static map), which the covariance of one fit does not.
+
+    ``coef_jac``: where ``jac`` is in other parameters than the coefficients (the film's),
+    the Jacobian of the coefficients in them, which carries the gains' gradients over.
     """
     g = min(groups, len(lengths))
     if g < 3:
@@ -517,6 +545,8 @@ def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
     label = np.repeat(np.arange(len(lengths)) % g, lengths)
     info = jac.T @ jac
     grads = {p: _gain_gradient(model, p) for p in INPUTS}
+    if coef_jac is not None:
+        grads = {p: coef_jac.T @ v for p, v in grads.items()}
     moves = {p: [] for p in INPUTS}
     for i in range(g):
         rows = label == i
@@ -539,3 +569,129 @@ def _gain_gradient(model: TwoInputModel, path: str) -> np.ndarray:
     grad[sa] = -b.sum() / den**2
     grad[sb] = 1.0 / den
     return grad
+
+
+# --------------------------------------------------------------------------------------------
+# the fuel path as the X-tau film (grey box)
+# --------------------------------------------------------------------------------------------
+#: start grid of the film fit: evaporation time constants [s] and delay fractions
+FILM_TAUS = tuple(np.geomspace(0.05, 1.5, 16).tolist())
+FILM_FRACS = (0.0, 0.25, 0.5, 0.75)
+#: another whole delay is refined too when its best start's cost is within this factor of the
+#: best start's (on the virtual car's drive the best start's delay always won)
+FILM_RUNNER_UP = 1.2
+_FRAC_MAX = 1.0 - 1e-9
+
+
+def _film_coef(x: float, a: float, s: float, n: int, g: float, f: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The film's ``a`` (2) and ``b`` (``n - 1`` zeros and three taps, the last 0 at f = 0)."""
+    from ..wallfilm import film_arx
+
+    den, b = film_arx(x, a, s, n, g, f)
+    return den, np.r_[b, np.zeros(n + 2 - b.size)]
+
+
+def _demeaned(v: np.ndarray, batch: _Batch) -> np.ndarray:
+    """Scored samples of ``v (records, n)`` less their record's mean (the offsets)."""
+    mean = np.where(batch.scored, v, 0.0).sum(axis=1) / np.maximum(batch.counts, 1)
+    return (v - mean[:, None])[batch.scored]
+
+
+def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_time: float,
+                  sensor_tau: float, d_max: int) -> TwoInputModel:
+    """The joint model with its fuel path as the X-tau film behind a fractional delay.
+
+    The fuel path becomes ``g (1 - s) z^-n [(1 - f) + f z^-1] [(1 - X) + (X - a) z^-1] /
+    ((1 - a z^-1)(1 - s z^-1))`` (:func:`afrid.wallfilm.film_arx`) with the sensor lag's pole
+    ``s`` given (``sensor_tau``: one step response cannot tell a free lag from the delay's
+    fraction); ``g, X, a, f`` and the air path are fitted by output error on the free-run
+    residuals (with the records' offsets), the whole delay ``n`` around the black box's
+    first effect. Start: for every ``n``, film time constant (:data:`FILM_TAUS`) and fraction
+    (:data:`FILM_FRACS`), the response is linear in ``g`` and ``g X``, so a grid of linear
+    least squares on the residual of the black box's air path. Standard deviations as
+    :func:`fit_two_input` (Newey-West, jackknife), in the film's parameters, carried to the
+    coefficients by their Jacobian.
+
+    Raises
+    ------
+    IdentificationError
+        No film fits (a singular information matrix).
+    """
+    st = joint.structure
+    T = sample_time
+    s_pole = math.exp(-T / sensor_tau) if sensor_tau > 0 else 0.0
+    batch = _Batch.of(records)
+    na, nua, da = st.ny, st.nu_air, st.d_air
+    air0 = np.r_[joint.a_air, joint.b_air[da:]]
+    n_first = st.d_fuel + 1
+    delays = range(max(1, n_first - 1), max(1, min(d_max + 1, n_first + 1)) + 1)
+    y_air = _demeaned(batch.y - _path_response(joint.a_air, joint.b_air, batch.ua), batch)
+    ones = np.r_[1.0]
+    starts = []
+    for n in delays:
+        for tau in FILM_TAUS:
+            a = math.exp(-T / tau)
+            for f in FILM_FRACS:
+                num = np.convolve(np.r_[np.zeros(n - 1), ones], [1.0 - f, f]) * (1.0 - s_pole)
+                v1 = _path_response(np.r_[-s_pole], num, batch.uf)
+                v2 = _path_response(np.r_[-(a + s_pole), a * s_pole],
+                                    -np.convolve(num, [1.0, -1.0]), batch.uf)
+                X = np.column_stack([_demeaned(v1, batch), _demeaned(v2, batch)])
+                c, *_ = np.linalg.lstsq(X, y_air, rcond=None)
+                if not c[0] != 0.0:
+                    continue
+                x = float(np.clip(c[1] / c[0], 0.0, 0.999))
+                r = y_air - X @ np.r_[c[0], c[0] * x]
+                starts.append((float(r @ r), n, np.r_[c[0], x, a, f]))
+    if not starts:
+        raise IdentificationError("no film fits the fuel input: it does not move lambda")
+    starts.sort(key=lambda t: t[0])
+    lo = np.r_[np.full(na + nua, -np.inf), -np.inf, 0.0, math.exp(-20.0), 0.0]
+    hi = np.r_[np.full(na + nua, np.inf), np.inf, 0.999, pole_limit(T), _FRAC_MAX]
+
+    def coef(z: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+        a_f, b_f = _film_coef(z[-3], z[-2], s_pole, n, z[-4], z[-1])
+        return z[:na], np.r_[np.zeros(da), z[na:na + nua]], a_f, b_f
+
+    best = None
+    tried = set()
+    for cost0, n, film0 in starts:  # the best start of each delay whose start is close
+        if n in tried or cost0 > FILM_RUNNER_UP * starts[0][0]:
+            continue
+        tried.add(n)
+        z0 = np.clip(np.r_[air0, film0], lo + 1e-12, hi - 1e-12)
+        res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True), z0,
+                            bounds=(lo, hi), x_scale="jac", ftol=1e-6, xtol=1e-6,
+                            max_nfev=50 * (z0.size + 1))
+        if best is None or res.cost < best[0].cost:
+            best = (res, n)
+    res, n = best
+    z = res.x
+    wrap = lambda q: coef(q, n)  # noqa: E731
+    e, jac, cov_z, dof = _sandwich(wrap, z, batch, True, sample_time,
+                                   "the film's parameters are not identifiable here")
+
+    def flat(q: np.ndarray) -> np.ndarray:  # the coefficients, in TwoInputModel's order
+        a_a, b_a, a_f, b_f = wrap(q)
+        return np.r_[a_a, b_a[da:], a_f, b_f[n - 1:]]
+
+    D = np.empty((flat(z).size, z.size))
+    for i in range(z.size):
+        h = 1e-7 * max(abs(z[i]), 1e-3)
+        up, dn = z.copy(), z.copy()
+        up[i] += h
+        dn[i] -= h
+        D[:, i] = (flat(up) - flat(dn)) / (2 * h)
+    a_a, b_a, a_f, b_f = wrap(z)
+    g, x, a, f = z[-4:]
+    sd = np.sqrt(np.clip(np.diag(cov_z)[-4:], 0.0, None))
+    film = {"x": float(x), "x_std": float(sd[1]), "tau": float(-T / math.log(a)),
+            "tau_std": float(sd[2] * T / (a * math.log(a) ** 2)), "frac": float(f),
+            "frac_std": float(sd[3]), "delay": float(n), "sensor_tau": float(sensor_tau)}
+    s_film = Structure(ny=na, nu_air=nua, d_air=da, nu_fuel=3, d_fuel=n - 1, ny_fuel=2)
+    model = TwoInputModel(structure=s_film, a_air=a_a, b_air=b_a, a_fuel=a_f, b_fuel=b_f,
+                          cov=D @ cov_z @ D.T, method="oe-film", sigma2=float(e @ e) / dof,
+                          n_rows=int(e.size), cond=joint.cond, film=film)
+    return replace(model, jackknife=_jackknife(model, jac, e, batch.counts.tolist(),
+                                               coef_jac=D))
