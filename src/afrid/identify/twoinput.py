@@ -539,15 +539,23 @@ def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
     ``coef_jac``: where ``jac`` is in other parameters than the coefficients (the film's),
     the Jacobian of the coefficients in them, which carries the gains' gradients over.
     """
+    grads = {p: _gain_gradient(model, p) for p in INPUTS}
+    if coef_jac is not None:
+        grads = {p: coef_jac.T @ v for p, v in grads.items()}
+    return _group_std(jac, e, lengths, grads, groups)
+
+
+def _group_std(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int],
+               grads: Mapping[str, np.ndarray], groups: int = JACKKNIFE_GROUPS
+               ) -> dict[str, float]:
+    """Delete-a-group jackknife standard deviations of the quantities with gradients
+    ``grads`` (in the parameters of ``jac``), linearised as :func:`_jackknife` says."""
     g = min(groups, len(lengths))
     if g < 3:
         return {}
     label = np.repeat(np.arange(len(lengths)) % g, lengths)
     info = jac.T @ jac
-    grads = {p: _gain_gradient(model, p) for p in INPUTS}
-    if coef_jac is not None:
-        grads = {p: coef_jac.T @ v for p, v in grads.items()}
-    moves = {p: [] for p in INPUTS}
+    moves: dict[str, list[float]] = {p: [] for p in grads}
     for i in range(g):
         rows = label == i
         jg = jac[rows]
@@ -555,8 +563,8 @@ def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
             step = -np.linalg.solve(info - jg.T @ jg, jg.T @ e[rows])
         except np.linalg.LinAlgError:
             return {}
-        for p in INPUTS:
-            moves[p].append(float(grads[p] @ step))
+        for p, grad in grads.items():
+            moves[p].append(float(grad @ step))
     return {p: float(math.sqrt((g - 1) / g * np.sum((np.asarray(v) - np.mean(v)) ** 2)))
             for p, v in moves.items()}
 
@@ -611,7 +619,8 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     (:data:`FILM_FRACS`), the response is linear in ``g`` and ``g X``, so a grid of linear
     least squares on the residual of the black box's air path. Standard deviations as
     :func:`fit_two_input` (Newey-West, jackknife), in the film's parameters, carried to the
-    coefficients by their Jacobian.
+    coefficients by their Jacobian; those of ``X``, ``tau`` and ``f`` the larger of the
+    sandwich's and a jackknife's over the region's visits.
 
     Raises
     ------
@@ -685,10 +694,17 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
         D[:, i] = (flat(up) - flat(dn)) / (2 * h)
     a_a, b_a, a_f, b_f = wrap(z)
     g, x, a, f = z[-4:]
-    sd = np.sqrt(np.clip(np.diag(cov_z)[-4:], 0.0, None))
-    film = {"x": float(x), "x_std": float(sd[1]), "tau": float(-T / math.log(a)),
-            "tau_std": float(sd[2] * T / (a * math.log(a) ** 2)), "frac": float(f),
-            "frac_std": float(sd[3]), "delay": float(n), "sensor_tau": float(sensor_tau)}
+    # X, tau, f: the sandwich's standard deviation or the jackknife's over the region's
+    # visits where that is larger (as the gains'): the film is read from a few visits of a
+    # few seconds, whose operating points differ
+    unit = np.eye(z.size)
+    grads = {"x": unit[-3], "tau": unit[-2] * T / (a * math.log(a) ** 2), "frac": unit[-1]}
+    jk = _group_std(jac, e, batch.counts.tolist(), grads)
+    sd = {k: max(float(math.sqrt(max(v @ cov_z @ v, 0.0))), jk.get(k, 0.0))
+          for k, v in grads.items()}
+    film = {"x": float(x), "x_std": sd["x"], "tau": float(-T / math.log(a)),
+            "tau_std": sd["tau"], "frac": float(f), "frac_std": sd["frac"],
+            "delay": float(n), "sensor_tau": float(sensor_tau)}
     s_film = Structure(ny=na, nu_air=nua, d_air=da, nu_fuel=3, d_fuel=n - 1, ny_fuel=2)
     model = TwoInputModel(structure=s_film, a_air=a_a, b_air=b_a, a_fuel=a_f, b_fuel=b_f,
                           cov=D @ cov_z @ D.T, method="oe-film", sigma2=float(e @ e) / dof,
