@@ -670,9 +670,10 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
             continue
         tried.add(n)
         z0 = np.clip(np.r_[air0, film0], lo + 1e-12, hi - 1e-12)
-        res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True), z0,
-                            bounds=(lo, hi), x_scale="jac", ftol=1e-6, xtol=1e-6,
-                            max_nfev=50 * (z0.size + 1))
+        with np.errstate(over="ignore", invalid="ignore"):  # a trial step may diverge
+            res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True), z0,
+                                bounds=(lo, hi), x_scale="jac", ftol=1e-6, xtol=1e-6,
+                                max_nfev=50 * (z0.size + 1))
         if best is None or res.cost < best[0].cost:
             best = (res, n)
     res, n = best
