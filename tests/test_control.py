@@ -248,18 +248,19 @@ def test_open_loop_plant_is_afrids_simulation(engine, cycle):
 
 
 def test_controller_beats_the_baseline_on_a_short_cycle(engine, cycle, ctl9):
-    """The CI figure (120 s, seed 3). Measured on this cycle: RMS -73.2 %, tip-in peak
-    -64.9 %, tip-out peak -71.8 %, time outside the band -80.0 % (docs/control.md has the
-    15-minute figures); the test asks for 65, 55, 60 and 70 %, 8-12 points below the
+    """The CI figure (120 s, seed 3). Measured on this cycle: RMS -62.1 %, tip-in peak
+    -56.4 %, tip-out peak -69.0 %, time outside the band -74.2 % (with the closed loop held
+    during throttle transients; without: -73.2, -64.9, -71.8, -80.0 %; docs/control.md has
+    the 15-minute figures); the test asks for 55, 48, 60 and 65 %, 7-9 points below the
     measured values (floating-point differences between platforms move them far less)."""
     ne, tr = cycle
     base = closed_loop(engine, ne, tr)
     run = closed_loop(engine, ne, tr, controller=ctl9)
     b, c = base.metrics, run.metrics
-    assert c["rms_error"] < 0.35 * b["rms_error"]
-    assert c["tip_in_peak"] < 0.45 * b["tip_in_peak"]
+    assert c["rms_error"] < 0.45 * b["rms_error"]
+    assert c["tip_in_peak"] < 0.52 * b["tip_in_peak"]
     assert c["tip_out_peak"] < 0.40 * b["tip_out_peak"]
-    assert c["time_outside_s"] < 0.30 * b["time_outside_s"]
+    assert c["time_outside_s"] < 0.35 * b["time_outside_s"]
     assert b["tip_in_events"] >= 5 and b["tip_out_events"] >= 5
 
 
@@ -370,7 +371,7 @@ def test_cli_simulate_on_a_cycle_file(tmp_path, runner, ctl9, engine):
 def test_controller_beats_the_cars_own_ecu(engine, cycle, ctl9):
     """The virtual car (its ECU's acceleration enrichment and PI as the baseline), the
     controller designed on the car's true network, 120 s (seed 3), without film. Measured:
-    RMS -53.6 %, tip-in peak -40.0 %, tip-out peak -53.4 %, time outside -56.0 %; the test
+    RMS -52.8 %, tip-in peak -35.8 %, tip-out peak -53.1 %, time outside -50.1 %; the test
     asks for 45, 30, 45 and 40 %. (With ``--film`` the car's fuel path is the known film on
     a delay-only path, not the published models this controller was designed on; that car
     is measured by the benchmark's route, controller identified from its own log.)"""

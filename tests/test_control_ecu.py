@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from afrid.control.controller import design_controller
+from afrid.control.controller import TransientHold, design_controller
 from afrid.control.ecu import EcuControl
 from afrid.errors import ModelError
 from afrid.paper import bench_engine
@@ -46,18 +46,22 @@ def _readings(n=80, cut=()):
 
 
 def test_seam_runs_the_controller_on_the_delayed_throttle(ctl):
-    """Without the air model the seam is Controller.step on tr(k - delta)."""
+    """Without the air model the seam is Controller.step on tr(k - delta), held while the
+    throttle reading moves (TransientHold)."""
     ctl = replace(ctl, air=None)
     readings, rpm, tps, lam, base = _readings()
     running = EcuControl(controller=ctl).start(0.1)
     got = [running.step(r).mf for r in readings]
     trd = delayed(tps, ctl.delta)
     state = ctl.initial_state(base[0], rpm[0], trd[0])
-    expect = []
+    moving = TransientHold(ctl)
+    expect, held = [], []
     for k in range(len(readings)):
-        m, state = ctl.step(state, rpm[k], trd[k], lam[k], base[k])
+        held.append(moving(tps[k]))
+        m, state = ctl.step(state, rpm[k], trd[k], lam[k], base[k], hold=held[-1])
         expect.append(float(m))
     np.testing.assert_allclose(got, expect, rtol=1e-12)
+    assert 0 < sum(held) < len(held)  # the tip-in at sample 20 holds the loop for a while
 
 
 def test_seam_scales_the_base_fuel_by_the_air_prediction(ctl):
@@ -68,10 +72,12 @@ def test_seam_scales_the_base_fuel_by_the_air_prediction(ctl):
     trd = delayed(tps, ctl.delta)
     air = ctl.air.start(rpm[0], tps[0])
     state = ctl.initial_state(base[0], rpm[0], trd[0])
+    moving = TransientHold(ctl)
     expect = []
     for k in range(len(readings)):
         ratio = air.step(rpm[k], tps[k], ctl.lead(rpm[k], trd[k]))
-        m, state = ctl.step(state, rpm[k], trd[k], lam[k], base[k] * ratio)
+        m, state = ctl.step(state, rpm[k], trd[k], lam[k], base[k] * ratio,
+                            hold=moving(tps[k]))
         expect.append(float(m))
     np.testing.assert_allclose(got, expect, rtol=1e-12)
     # the tip-in at sample 20 (throttle 5 -> 6.5 %): more fuel than the plain controller
@@ -96,3 +102,24 @@ def test_seam_refuses_another_sample_time(ctl):
     with pytest.raises(ModelError, match="designed at 0.1 s"):
         EcuControl(controller=ctl).start(0.05)
     assert EcuControl(controller=ctl).to_meta()["points"][0] == "OP1"
+
+
+def test_transient_hold_follows_the_throttle_window(tmp_path):
+    """A change of more than transient_tps within 0.5 s holds from the sample it appears
+    until transient_hold_s after the last sample that still sees it; 0 s never holds; the
+    file keeps both settings."""
+    from afrid.control.files import read_controller, write_controller
+    from afrid.paper import published_network
+
+    ctl = design_controller(published_network())
+    hold = TransientHold(ctl)
+    # two 0.2 % steps: 0.4 % within the window (6 samples, 0.5 s) from the second step at
+    # sample 4 until sample 6, the last whose window still holds a 5.0; then 10 samples (1 s)
+    flags = [hold(t) for t in [5.0, 5.0, 5.2, 5.2, 5.4] + [5.4] * 16]
+    assert flags[:4] == [False] * 4 and all(flags[4:17]) and not any(flags[17:])
+    never = TransientHold(replace(ctl, transient_hold_s=0.0))
+    assert not any(never(t) for t in [5.0, 8.0, 3.0, 9.0])
+    other = replace(ctl, transient_tps=0.5, transient_hold_s=2.0)
+    write_controller(other, tmp_path / "ctl.parquet")
+    back = read_controller(tmp_path / "ctl.parquet")
+    assert (back.transient_tps, back.transient_hold_s) == (0.5, 2.0)

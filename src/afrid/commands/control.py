@@ -45,6 +45,7 @@ def _bins(text: str | None, option: str):
     "afrid control design --model out/network.parquet -o ctl.parquet",
     "afrid model paper --fuel-ops all -o engine.parquet",
     "afrid control design --model engine.parquet --sensor-tau 0.1 -o ctl9.parquet",
+    "afrid control design --model engine.parquet --transient-hold 0 -o ctl-always.parquet",
 ))
 @model_option("Network file with a fuel path (afrid assemble / afrid model paper).",
               required=True)
@@ -59,9 +60,17 @@ def _bins(text: str | None, option: str):
 @click.option("--limit", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
               default=0.25, show_default=True,
               help="Largest closed-loop trim either way (fraction of the fuel).")
+@click.option("--transient-tps", type=Number(0.0), default=0.3, show_default=True,
+              metavar="PCT",
+              help="A throttle change of more than this within 0.5 s is a transient, during "
+                   "which the closed loop holds [%].")
+@click.option("--transient-hold", type=Number(0.0), default=1.0, show_default=True,
+              metavar="S", help="The closed loop holds this long after a transient [s] "
+                                "(0: never holds).")
 @handle_errors
 def design(model_path: str, output: str, pm_min: float, gm_min: float,
-           sensor_tau: float | None, limit: float) -> None:
+           sensor_tau: float | None, limit: float, transient_tps: float,
+           transient_hold: float) -> None:
     """Design the controller: per fuel-path local model the X-tau film (X, tau, delay,
     sensor lag; least squares on the step response) and a PI of the lambda loop with the
     required margins, scheduled by the network's validity functions. The design per point
@@ -75,7 +84,8 @@ def design(model_path: str, output: str, pm_min: float, gm_min: float,
 
     net = read_network(model_path)
     ctl = design_controller(net, pm_min=pm_min, gm_min_db=gm_min, sensor_tau=sensor_tau,
-                            limit=limit, sources=[model_path])
+                            limit=limit, sources=[model_path], transient_tps=transient_tps,
+                            transient_hold_s=transient_hold)
     write_controller(ctl, output)
     info(format_controller(ctl))
     info(f"controller: {len(ctl.points)} operating points -> "

@@ -29,6 +29,15 @@ Per sample, with the parameters blended by the normalised validity weights at
    ``R <- a R + (1 - a) x m_inj``, ``a = exp(-T / tau)``, ``x = min(X, a)``
    (:func:`feedforward_x`).
 
+The closed loop holds (the integral keeps its value, the trim is the integral alone) while
+the throttle moves: from a change of more than :attr:`Controller.transient_tps` (0.3 %)
+within 0.5 s until :attr:`Controller.transient_hold_s` (1 s) after it
+(:class:`TransientHold`, which the running adapters call with the throttle reading). The
+feedforward and the air prediction answer a transient; the PI, designed for the margins of
+the linear loop, only reads it late and winds up (measured on the virtual car with its film:
+a 3.2 % tip-out at 1205 1/min went rich to 0.899, the trim to -0.36, then lean to 1.181 and
+rich again; docs/control.md).
+
 ``R = (1 - a) M`` is the fuel the film gives off per sample (``M`` the film's mass, the
 state rusEFI's ``WallFuel`` carries): the same system while the parameters hold, but when
 the schedule moves ``tau`` the flow stays continuous where the mass form releases or
@@ -40,6 +49,7 @@ form, where the flow form stays within the baseline's excursion.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -50,16 +60,23 @@ import pandas as pd
 from .. import __version__
 from ..errors import ModelError, SchemaError
 from ..model import LocalARX, Network, Validity
-from ..validators import finite, positive, whole
+from ..validators import finite, non_negative, positive, whole
 from .film import FilmFit, fit_film
 from .pi import GM_MIN_DB, PM_MIN, PIDesign, design_pi, feedforward_x, loop_plant
 from .predict import AirModel
 
-__all__ = ["ControllerPoint", "Controller", "ControllerState", "design_controller",
-           "CONTROLLER_COLUMNS", "DEFAULT_LIMIT"]
+__all__ = ["ControllerPoint", "Controller", "ControllerState", "TransientHold",
+           "design_controller", "CONTROLLER_COLUMNS", "DEFAULT_LIMIT", "TRANSIENT_TPS",
+           "TRANSIENT_HOLD_S", "TRANSIENT_WINDOW_S"]
 
 #: the largest trim of the closed loop, either way (rusEFI's STFT allows at most 25 %)
 DEFAULT_LIMIT = 0.25
+#: a throttle change of more than this [%] within :data:`TRANSIENT_WINDOW_S` is a transient
+#: (the closed-loop metrics' definition of a tip-in or tip-out)
+TRANSIENT_TPS = 0.3
+TRANSIENT_WINDOW_S = 0.5
+#: the closed loop holds this long after a transient [s] (as after a fuel cut)
+TRANSIENT_HOLD_S = 1.0
 
 CONTROLLER_COLUMNS = (
     "op", "ne_e", "tr_e", "sigma_ne", "sigma_tr_above", "sigma_tr_below",
@@ -132,6 +149,10 @@ class Controller:
     lambda_target : float
     limit : float
         The largest closed-loop trim either way (fraction), also the integral's clamp.
+    transient_tps, transient_hold_s : float
+        The closed loop holds from a throttle change of more than ``transient_tps`` [%]
+        within :data:`TRANSIENT_WINDOW_S` until ``transient_hold_s`` [s] after it
+        (:class:`TransientHold`); ``transient_hold_s = 0``: never.
     air : AirModel, optional
         The network's air path, for the air prediction (:mod:`afrid.control.predict`);
         ``None``: the wanted fuel is used as given.
@@ -147,6 +168,8 @@ class Controller:
     limit: float = DEFAULT_LIMIT
     air: AirModel | None = None
     meta: dict[str, Any] = field(default_factory=dict, compare=False)
+    transient_tps: float = TRANSIENT_TPS
+    transient_hold_s: float = TRANSIENT_HOLD_S
 
     def __post_init__(self) -> None:
         points, validities = tuple(self.points), tuple(self.validities)
@@ -164,6 +187,9 @@ class Controller:
         if limit >= 1.0:
             raise ModelError(f"limit must be < 1 (a fraction of the fuel), got {limit!r}")
         object.__setattr__(self, "limit", limit)
+        for name in ("transient_tps", "transient_hold_s"):
+            object.__setattr__(self, name, non_negative(getattr(self, name), name,
+                                                        error=ModelError))
         object.__setattr__(self, "meta", dict(self.meta))
         cols = {name: np.array([getattr(p, name) for p in points])
                 for name in ("x_film", "tau_film_s", "kp", "ki")}
@@ -275,7 +301,8 @@ class Controller:
 
     def file_meta(self) -> dict[str, Any]:
         out = {**self.meta, "sample_time": self.sample_time, "delta": self.delta,
-               "lambda_target": self.lambda_target, "limit": self.limit}
+               "lambda_target": self.lambda_target, "limit": self.limit,
+               "transient_tps": self.transient_tps, "transient_hold_s": self.transient_hold_s}
         if self.air is not None:
             out["air_model"] = self.air.to_meta()
         return out
@@ -310,12 +337,52 @@ class Controller:
                                              for k, v in kw.items()}))
         extra = {k: v for k, v in meta.items()
                  if k not in ("sample_time", "delta", "lambda_target", "limit", "kind",
-                              "version", "air_model")}
+                              "version", "air_model", "transient_tps", "transient_hold_s")}
         air = AirModel.from_meta(meta["air_model"]) if meta.get("air_model") else None
         return cls(points=tuple(points), validities=tuple(validities),
                    sample_time=meta["sample_time"], delta=meta["delta"],
                    lambda_target=meta.get("lambda_target", 1.0),
-                   limit=meta.get("limit", DEFAULT_LIMIT), air=air, meta=extra)
+                   limit=meta.get("limit", DEFAULT_LIMIT), air=air, meta=extra,
+                   transient_tps=meta.get("transient_tps", TRANSIENT_TPS),
+                   transient_hold_s=meta.get("transient_hold_s", TRANSIENT_HOLD_S))
+
+
+class TransientHold:
+    """Whether the closed loop holds at this sample: call once per sample with the throttle.
+
+    ``True`` from a throttle change of more than ``controller.transient_tps`` [%] over the
+    last :data:`TRANSIENT_WINDOW_S` until ``controller.transient_hold_s`` after the last
+    such sample. Runtime state of one drive (mutable, like an ECU's).
+
+    Examples
+    --------
+    >>> from afrid.paper import published_network
+    >>> hold = TransientHold(design_controller(published_network()))  # 0.1 s samples
+    >>> "".join("H" if hold(t) else "." for t in [5.0, 5.0, 5.5] + [5.5] * 15)
+    '..HHHHHHHHHHHHHHH.'
+
+    (a 0.5 % step: held while the step is within the last 0.5 s, and 1 s after)
+    """
+
+    __slots__ = ("_history", "_threshold", "_hold", "_left")
+
+    def __init__(self, controller: Controller) -> None:
+        T = controller.sample_time
+        self._history: deque[float] = deque(maxlen=max(1, round(TRANSIENT_WINDOW_S / T)) + 1)
+        self._threshold = controller.transient_tps
+        self._hold = round(controller.transient_hold_s / T)
+        self._left = 0
+
+    def __call__(self, tps: float) -> bool:
+        h = self._history
+        h.append(float(tps))
+        if self._hold > 0 and max(h) - min(h) > self._threshold:
+            self._left = self._hold
+            return True
+        if self._left > 0:
+            self._left -= 1
+            return True
+        return False
 
 
 def _point(m: LocalARX, fit: FilmFit, pi: PIDesign,
@@ -335,7 +402,8 @@ def _point(m: LocalARX, fit: FilmFit, pi: PIDesign,
 def design_controller(network: Network, *, pm_min: float = PM_MIN,
                       gm_min_db: float = GM_MIN_DB, sensor_tau: float | None = None,
                       limit: float = DEFAULT_LIMIT, lambda_target: float = 1.0,
-                      sources: Sequence[str] = ()) -> Controller:
+                      sources: Sequence[str] = (), transient_tps: float = TRANSIENT_TPS,
+                      transient_hold_s: float = TRANSIENT_HOLD_S) -> Controller:
     """Design the transient fuel compensation and the lambda PI from a network.
 
     Parameters
@@ -348,6 +416,8 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
         The lambda sensor's lag [s] if known (fixed in the film fit); ``None`` fits it.
     limit, lambda_target
         The trim limit (fraction) and the lambda the loop holds.
+    transient_tps, transient_hold_s
+        The closed loop's hold during throttle transients (:class:`Controller`).
     sources
         Names of the input files, for the metadata.
 
@@ -381,4 +451,5 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
     air = AirModel.from_path(network.air, network.delta) if network.air is not None else None
     return Controller(points=tuple(points), validities=fuel.validities,
                       sample_time=network.sample_time, delta=network.delta,
-                      lambda_target=lambda_target, limit=limit, air=air, meta=meta)
+                      lambda_target=lambda_target, limit=limit, air=air, meta=meta,
+                      transient_tps=transient_tps, transient_hold_s=transient_hold_s)

@@ -17,6 +17,8 @@ What the adapter adds to :meth:`Controller.step`:
 - the fuel cut: nothing is injected, the film estimate only gives off fuel, the closed loop
   holds its integral, and for ``hold_after_cut`` s after the cut too (the wideband reads air
   there), as the ECU's own PI does;
+- throttle transients: the closed loop holds while the throttle moves and 1 s after
+  (:class:`afrid.control.controller.TransientHold`, on the throttle reading);
 - ``accel`` is the transient compensation's share, ``m_inj / (mf_base (1 + ego)) - 1``, and
   ``ego`` the closed-loop trim.
 """
@@ -30,7 +32,7 @@ from typing import Any, NamedTuple
 
 from ..errors import ModelError
 from ..validators import non_negative
-from .controller import Controller, ControllerState
+from .controller import Controller, ControllerState, TransientHold
 
 __all__ = ["EcuCommand", "EcuControl"]
 
@@ -79,7 +81,7 @@ class EcuControl:
 class _Running:
     """State of :class:`EcuControl` during one drive (floats: the ECU runs per sample)."""
 
-    __slots__ = ("ctl", "hold_after", "tps", "state", "since_cut", "air")
+    __slots__ = ("ctl", "hold_after", "tps", "state", "since_cut", "air", "transient")
 
     def __init__(self, design: EcuControl) -> None:
         self.ctl = design.controller
@@ -88,6 +90,7 @@ class _Running:
         self.state: ControllerState | None = None
         self.since_cut = math.inf
         self.air = None
+        self.transient = TransientHold(self.ctl)
 
     def step(self, reading: Any) -> EcuCommand:
         ctl = self.ctl
@@ -104,7 +107,8 @@ class _Running:
             self.state = ControllerState(film=sched[0] * base, integral=0.0)
         cut = bool(reading.fuel_cut)
         self.since_cut = 0.0 if cut else self.since_cut + ctl.sample_time
-        hold = cut or self.since_cut <= self.hold_after
+        moving = self.transient(float(reading.tps))  # called every sample: its window
+        hold = cut or self.since_cut <= self.hold_after or moving
         # the error against the ECU's target (the controller's own target shifted onto it)
         lam = float(reading.lam) - float(reading.lambda_target) + ctl.lambda_target
         m_inj, film, integral, ego = ctl.scalar_step(self.state.film, self.state.integral,

@@ -41,7 +41,7 @@ from ..simulate import (
     path_weights,
     simulate_path,
 )
-from .controller import Controller
+from .controller import Controller, TransientHold
 
 __all__ = ["PlantSetup", "LoopRun", "NaivePI", "closed_loop", "lambda_metrics", "drive_cycle",
            "compare", "format_comparison", "BAND"]
@@ -232,6 +232,7 @@ def _run(controller, naive, ma, mf_base, noise, abar, bbar, cbar, sa, sb, T, lth
         film = float(controller.initial_state(m0, ne[0], trd[0]).film)
         cint = 0.0
         air = controller.air.start(ne[0], tr_now[0]) if controller.air is not None else None
+        moving = TransientHold(controller)
         ne_l, trd_l, tr_l = ne.tolist(), trd.tolist(), tr_now.tolist()
     integral = 0.0
     fp_o, mf_o, lam_o, meas_o, trim_o = (np.empty(n) for _ in range(5))
@@ -243,7 +244,8 @@ def _run(controller, naive, ma, mf_base, noise, abar, bbar, cbar, sa, sb, T, lth
         if controller is not None:
             sk = controller.scalar_schedule(ne_l[k], trd_l[k])
             want = mf_base[k] * (air.step(ne_l[k], tr_l[k], sk[4]) if air else 1.0)
-            m_inj, film, cint, _ = controller.scalar_step(film, cint, sk, meas, want)
+            m_inj, film, cint, _ = controller.scalar_step(film, cint, sk, meas, want,
+                                                          moving(tr_l[k]))
             trim = (m_inj / mf_base[k] - 1.0) if mf_base[k] > 0 else 0.0
         else:
             e = meas - target
