@@ -1,7 +1,8 @@
-"""The optional C kernel (afrid/_ckernel.c); everything else is in pyproject.toml.
+"""The optional C extensions; everything else is in pyproject.toml.
 
 ``optional=True``: without a C compiler the build goes on and afrid.simulate uses the numba
-kernel instead (docs/dependencies.md).
+kernel instead of afrid/_ckernel.c, afrid.numerics scipy.signal's lfilter instead of
+afrid/_clinear.c (docs/dependencies.md).
 """
 
 from setuptools import Extension, setup
@@ -11,5 +12,8 @@ setup(
         Extension("afrid._ckernel", ["src/afrid/_ckernel.c"], optional=True,
                   # no trapping math: lets the clamps vectorise (results unchanged)
                   extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math", "-Wall"]),
+        # scipy.signal.lfilter's arithmetic to the bit: no fused multiply-adds
+        Extension("afrid._clinear", ["src/afrid/_clinear.c"], optional=True,
+                  extra_compile_args=["-O2", "-std=c11", "-ffp-contract=off", "-Wall"]),
     ],
 )

@@ -2,7 +2,9 @@
 
 Prints, per command, the median wall and CPU time of 7 interleaved runs after a warm-up, next
 to the floor ``python -c "import numpy, pyarrow.parquet"`` (what any Parquet stage needs) and
-``afrid --help``. Target: ``afrid simulate`` on 10 rows <= 0.40 s (moonshot 0.25 s).
+``afrid --help``. Targets: ``afrid simulate`` on 10 rows <= 0.40 s (moonshot 0.25 s);
+``afrid fit`` of one structure <= 0.50 s. What the commands import: docs/dependencies.md,
+"Start-up"; tests/test_startup.py keeps scipy.signal and pandas out of them.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py``
 """
@@ -20,6 +22,7 @@ from _timing import afrid_cli, time_command
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "sample_data"
 TARGET, MOONSHOT = 0.40, 0.25
+FIT_TARGET = 0.50
 
 
 def main() -> None:
@@ -27,6 +30,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         net = f"{tmp}/paper.parquet"
         time_command([*afrid, "model", "paper", "-o", net], runs=1, warmup=0)
+        models = []
+        for path in ("air", "fuel"):
+            models.append(f"{tmp}/OP1-{path}.parquet")
+            time_command([*afrid, "fit", str(DATA / "estimation" / f"OP1-{path}.parquet"),
+                          "--op", "OP1", "--path", path, "--ny", "2", "--nu", "2", "--delay",
+                          "2", "-o", models[-1]], runs=1, warmup=0)
         small = f"{tmp}/small.parquet"
         k = np.arange(10)
         pd.DataFrame({"time": k * 0.1, "ne": 1500.0, "tr": 5.7, "fp": 3.7}).to_parquet(small)
@@ -43,8 +52,15 @@ def main() -> None:
                                          str(DATA / "estimation" / "OP1-air.parquet"),
                                          "--op", "OP1", "--path", "air", "--ny", "2", "--nu",
                                          "2", "--delay", "2", "-o", f"{tmp}/m.parquet"],
+            "afrid fit, default search (180 candidates)": [
+                *afrid, "fit", str(DATA / "estimation" / "OP1-air.parquet"), "--op", "OP1",
+                "--path", "air", "-o", f"{tmp}/m2.parquet"],
+            "afrid assemble, two local models": [*afrid, "assemble", *models,
+                                                 "-o", f"{tmp}/n.parquet"],
             "afrid model paper": [*afrid, "model", "paper", "-o", f"{tmp}/p.parquet"],
             "afrid inspect": [*afrid, "inspect", "--model", net],
+            "afrid scenario fig14": [*afrid, "scenario", "fig14", "--model", net,
+                                     "-o", f"{tmp}/fig14.parquet"],
         }
         timings = time_command(*commands.values(), runs=7)
     floor = timings[0]
@@ -56,6 +72,9 @@ def main() -> None:
         ", moonshot ok" if sim.wall <= MOONSHOT else "")
     print(f"afrid simulate on 10 rows: {sim.wall:.3f} s (target <= {TARGET} s, moonshot <= "
           f"{MOONSHOT} s): {verdict}")
+    fit = timings[4]
+    print(f"afrid fit, one structure: {fit.wall:.3f} s (target <= {FIT_TARGET} s): "
+          f"{'ok' if fit.wall <= FIT_TARGET else 'SLOW'}")
 
 
 if __name__ == "__main__":

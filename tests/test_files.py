@@ -132,3 +132,36 @@ def test_stdout_and_stdin(tmp_path, monkeypatch, capfdbinary):
     monkeypatch.setattr(sys, "stdin", In)
     t = read_table("-", kind="signals")
     assert t.source == "<stdin>" and t.frame["time"].tolist() == [0.0, 0.1]
+
+
+@pytest.mark.parametrize(("values", "kind"), [
+    ([1.0, None, 2.5, float("inf")], pa.float64()),
+    ([1, None, -3], pa.int64()),
+    ([True, None, False, True, True, False, True, False, True, None], pa.bool_()),
+    (["OP1", None, "fuel", "", "é"], pa.string()),
+    (["OP1", "air", ""], pa.large_string()),
+    ([[1.0, 2.0], None, [], [float("nan")]], pa.list_(pa.float64())),
+    ([], pa.list_(pa.float64())),
+])
+def test_arrow_array_is_pa_array_without_pandas(values, kind):
+    from afrid.files import arrow_array
+
+    got = arrow_array(values, kind)
+    got.validate(full=True)
+    assert repr(got.to_pylist()) == repr(pa.array(values, type=kind).to_pylist())  # NaN too
+    assert got.type == kind and got.null_count == sum(v is None for v in values)
+
+
+def test_arrow_strings_without_pandas_equal_pandas(tmp_path):
+    from afrid.files import ArrowTable
+
+    rng = np.random.default_rng(3)
+    words = np.array(["OP1", "air", "", "fuel", "é∂x", "OP10"])
+    for typ in (pa.string(), pa.large_string()):
+        values = words[rng.integers(0, words.size, 200)].tolist()
+        column = pa.chunked_array([pa.array(values, type=typ).slice(3, 100),
+                                   pa.array(values, type=typ)])
+        table = ArrowTable(arrow=pa.table({"op": column}))
+        assert table.strings("op").tolist() == values[3:103] + values
+    with_null = ArrowTable(arrow=pa.table({"op": pa.array(["a", None])}))
+    assert with_null.strings("op").tolist() == ["a", "None"]  # as before: str(None)

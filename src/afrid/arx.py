@@ -23,16 +23,19 @@ import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
-from scipy.linalg.lapack import dtrtrs
-from scipy.signal import lfilter, lfiltic
 
 from .errors import DataError, IdentificationError
+from .numerics import lfilter, lfiltic
+
+if TYPE_CHECKING:  # pandas loads only where a candidates DataFrame is asked for (0.3 s)
+    import pandas as pd
 
 __all__ = [
+    "candidates_frame",
     "DEFAULT_REL_TOL",
     "COND_LIMIT",
     "ArxEstimate",
@@ -240,6 +243,17 @@ class ArxEstimate:
 _QR_BLOCK = 256
 
 
+def _solve_upper(r: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``r^-1 rhs`` for an upper-triangular, non-singular ``r`` (a small one: p <= 20).
+
+    ``numpy.linalg.solve``: the LU factors of a triangular matrix are the matrix itself (no
+    pivoting, zero multipliers) and the back-substitution is LAPACK's, so the result equals
+    ``scipy.linalg.lapack.dtrtrs``' to the bit (measured on 3000 random factors), without
+    importing scipy.linalg (0.2 s of start-up).
+    """
+    return np.linalg.solve(r, rhs)
+
+
 def _r_factor(m: np.ndarray) -> np.ndarray:
     """R of ``m = Q R`` by a tall-skinny QR: blocks of rows are factored and their R stacked.
 
@@ -272,11 +286,11 @@ def _from_r(r_aug: np.ndarray, ny: int, nu: int, d: int, n_rows: int) -> ArxEsti
     rp = r_aug[:p, :p]
     tail = r_aug[p : last + 1, last]
     ssr = float(tail @ tail)
-    theta = dtrtrs(rp, r_aug[:p, last])[0]
+    theta = _solve_upper(rp, r_aug[:p, last])
     sigma2 = ssr / (n_rows - p)
     # diag (R^T R)^-1 = squared row norms of R^-1, one column of R^-1 at a time (a matrix
     # right-hand side goes to a threaded BLAS routine, not worth it for p <= 20)
-    rinv = np.column_stack([dtrtrs(rp, col)[0] for col in np.eye(p)])
+    rinv = np.column_stack([_solve_upper(rp, col) for col in np.eye(p)])
     cov = sigma2 * (rinv @ rinv.T)
     std = np.sqrt(np.diag(cov))
     return ArxEstimate(
@@ -398,8 +412,9 @@ def simulate_free_run(
 
     ``ys(k) = y(k)`` for ``k < start`` (the measured initial conditions) and, for
     ``k >= start``, ``ys(k) = -sum_i a_i ys(k-i) + sum_j b_j u(k-j)``: the model output feeds
-    back, the measured output is never used again. Computed with :func:`scipy.signal.lfilter`,
-    its state set by :func:`scipy.signal.lfiltic` from the initial conditions.
+    back, the measured output is never used again. Computed with :func:`afrid.numerics.lfilter`
+    (scipy.signal's lfilter), its state set by :func:`afrid.numerics.lfiltic` from the
+    initial conditions.
 
     Parameters
     ----------
@@ -444,7 +459,8 @@ def predict_one_step(
 # --------------------------------------------------------------------------------------------
 # structure search
 # --------------------------------------------------------------------------------------------
-def choose_structure(candidates: pd.DataFrame, *, rel_tol: float = DEFAULT_REL_TOL) -> int:
+def choose_structure(candidates: pd.DataFrame | Mapping[str, Any], *,
+                     rel_tol: float = DEFAULT_REL_TOL) -> Any:
     """The parsimony rule: which candidate a search picks.
 
     Among the candidates that are identifiable, stable (largest pole modulus < 1) and have a
@@ -457,7 +473,7 @@ def choose_structure(candidates: pd.DataFrame, *, rel_tol: float = DEFAULT_REL_T
 
     Parameters
     ----------
-    candidates : DataFrame
+    candidates : DataFrame or mapping of columns
         Columns ``n_params``, ``ssr_sim``, ``stable`` and optionally ``identifiable``.
     rel_tol : float
         Relative SSR margin, ``>= 0`` (default :data:`DEFAULT_REL_TOL`).
@@ -465,30 +481,41 @@ def choose_structure(candidates: pd.DataFrame, *, rel_tol: float = DEFAULT_REL_T
     Returns
     -------
     int
-        The index label of the chosen row.
+        The index label of the chosen row (of a mapping of columns: its position).
 
     Raises
     ------
     IdentificationError
         No candidate is stable and identifiable.
     """
+    pos = _choose(candidates, rel_tol)
+    return pos if isinstance(candidates, Mapping) else candidates.index[pos]
+
+
+def _choose(candidates: Any, rel_tol: float, eligible: np.ndarray | None = None) -> int:
+    """:func:`choose_structure` on columns: the position of the chosen row among the
+    ``eligible`` ones (default: all)."""
     if not (isinstance(rel_tol, (int, float)) and math.isfinite(rel_tol) and rel_tol >= 0):
         raise ValueError(f"rel_tol must be a finite number >= 0, got {rel_tol!r}")
-    ok = candidates["stable"].to_numpy(dtype=bool) & np.isfinite(
-        candidates["ssr_sim"].to_numpy(dtype=float)
-    )
+    ssr = np.asarray(candidates["ssr_sim"], dtype=float)
+    ok = np.asarray(candidates["stable"], dtype=bool) & np.isfinite(ssr)
     if "identifiable" in candidates:
-        ok &= candidates["identifiable"].to_numpy(dtype=bool)
+        ok &= np.asarray(candidates["identifiable"], dtype=bool)
+    n_rows = ssr.size
+    if eligible is not None:
+        ok &= eligible
+        n_rows = int(np.count_nonzero(eligible))
     if not ok.any():
         raise IdentificationError(
-            f"none of the {len(candidates)} candidate structures is stable and identifiable; "
+            f"none of the {n_rows} candidate structures is stable and identifiable; "
             "check the data (drift, saturation) or widen the order and delay ranges"
         )
-    pool = candidates[ok]
-    best = float(pool["ssr_sim"].min())
-    admissible = pool[pool["ssr_sim"] <= (1.0 + rel_tol) * best]
-    order = np.lexsort((admissible["ssr_sim"].to_numpy(), admissible["n_params"].to_numpy()))
-    return admissible.index[order[0]]
+    pool = np.flatnonzero(ok)
+    best = float(ssr[pool].min())
+    admissible = pool[ssr[pool] <= (1.0 + rel_tol) * best]
+    n_params = np.asarray(candidates["n_params"])
+    order = np.lexsort((ssr[admissible], n_params[admissible]))
+    return int(admissible[order[0]])
 
 
 class SearchEdgeWarning(UserWarning):
@@ -591,8 +618,10 @@ class SearchResult:
         The estimate of the chosen structure.
     figures : dict
         Its validation figures: ``ssr_sim``, ``ssr_pred``, ``fit_percent``, ``n_val``.
-    candidates : DataFrame
-        One row per candidate, sorted by ``ssr_sim`` (see ``docs/identification.md``).
+    table : dict
+        The candidates table as columns (name -> array or list), one row per candidate,
+        sorted by ``ssr_sim`` (see ``docs/identification.md``); :attr:`candidates` is the
+        same as a DataFrame.
     ranges : Ranges
         The ranges of the search that chose (the widened ones after a widening).
     requested : Ranges
@@ -603,7 +632,7 @@ class SearchResult:
 
     chosen: ArxEstimate
     figures: Mapping[str, Any]
-    candidates: pd.DataFrame
+    table: Mapping[str, Any]
     ranges: Ranges | None = None
     requested: Ranges | None = None
     edges: Mapping[str, str] = field(default_factory=dict)
@@ -611,6 +640,18 @@ class SearchResult:
     @property
     def widened(self) -> bool:
         return self.ranges is not None and self.ranges != self.requested
+
+    @cached_property
+    def candidates(self) -> pd.DataFrame:
+        """:attr:`table` as a DataFrame (pandas is imported here, not by the search)."""
+        return candidates_frame(self.table)
+
+
+def candidates_frame(table: Mapping[str, Any]) -> pd.DataFrame:
+    """A candidates table (columns) as a DataFrame, with the dtypes of the file."""
+    import pandas as pd
+
+    return pd.DataFrame({k: list(v) if isinstance(v, list) else v for k, v in table.items()})
 
 
 @dataclass(frozen=True)
@@ -701,9 +742,7 @@ def _group_candidates(data: _SearchData, ny: int, d: int) -> list[Candidate]:
         p = ny + nu
         cond = _scaled_cond(r_aug[:p, :p])
         if cond <= COND_LIMIT:
-            # LAPACK's triangular solve directly: the scipy wrapper costs more than the
-            # 9 x 9 solve itself, 180 times per search
-            theta = dtrtrs(r_aug[:p, :p], r_aug[:p, last])[0]
+            theta = _solve_upper(r_aug[:p, :p], r_aug[:p, last])
             a, b = theta[:ny], np.concatenate((np.zeros(d), theta[ny:]))
             res = rv[:, -1] - rv[:, :p] @ theta
             ssr_sim, fit = _sim_figures(a, b, data.val, data.ranges.lag, data.val_ss)
@@ -728,32 +767,46 @@ def _all_candidates(data: _SearchData) -> list[Candidate]:
 
 
 def _candidate_table(cands: Sequence[Candidate], data: _SearchData, requested: Ranges
-                     ) -> pd.DataFrame:
-    """The candidates table (docs/identification.md), unsorted, ``chosen`` all False."""
-    table = pd.DataFrame({
-        "ny": [c.ny for c in cands], "nu": [c.nu for c in cands], "d": [c.d for c in cands],
-        "n_params": [c.n_params for c in cands], "ssr_sim": [c.ssr_sim for c in cands],
-        "ssr_pred": [c.ssr_pred for c in cands], "fit_percent": [c.fit_percent for c in cands],
-        "max_pole": [c.max_pole for c in cands], "stable": [c.stable for c in cands],
-        "cond": [c.cond for c in cands], "identifiable": [c.identifiable for c in cands],
-        "chosen": False, "n_est": data.n_est, "n_val": data.n_val,
+                     ) -> dict[str, Any]:
+    """The candidates table (docs/identification.md) as columns, unsorted, ``chosen`` all
+    False: numpy arrays, and lists for ``a``, ``b`` (lists of floats) and ``method``."""
+    n = len(cands)
+
+    def col(values: Any, dtype: Any) -> np.ndarray:
+        return np.fromiter(values, dtype=dtype, count=n)
+
+    return {
+        "ny": col((c.ny for c in cands), np.int64), "nu": col((c.nu for c in cands), np.int64),
+        "d": col((c.d for c in cands), np.int64),
+        "n_params": col((c.n_params for c in cands), np.int64),
+        "ssr_sim": col((c.ssr_sim for c in cands), float),
+        "ssr_pred": col((c.ssr_pred for c in cands), float),
+        "fit_percent": col((c.fit_percent for c in cands), float),
+        "max_pole": col((c.max_pole for c in cands), float),
+        "stable": col((c.stable for c in cands), bool),
+        "cond": col((c.cond for c in cands), float),
+        "identifiable": col((c.identifiable for c in cands), bool),
+        "chosen": np.zeros(n, dtype=bool), "n_est": np.full(n, data.n_est, dtype=np.int64),
+        "n_val": np.full(n, data.n_val, dtype=np.int64),
         "a": [c.a.tolist() for c in cands], "b": [c.b.tolist() for c in cands],
         "method": [c.method for c in cands],
-        "widened": [not (c.ny in requested.ny and c.nu in requested.nu and c.d in requested.d)
-                    for c in cands],
-    })
-    return table
+        "widened": col((not (c.ny in requested.ny and c.nu in requested.nu
+                             and c.d in requested.d) for c in cands), bool),
+    }
 
 
-def _ranked(table: pd.DataFrame, pick: int) -> pd.DataFrame:
-    table = table.copy()
-    table.loc[pick, "chosen"] = True
-    table = table.sort_values(["ssr_sim", "n_params"], kind="stable", na_position="last")
-    table.insert(0, "rank", np.arange(1, len(table) + 1))
-    table = table.reset_index(drop=True)[list(_CANDIDATE_COLUMNS)]
-    for col in ("rank", "ny", "nu", "d", "n_params", "n_est", "n_val"):
-        table[col] = table[col].astype("int64")
-    return table
+def _ranked(table: Mapping[str, Any], pick: int) -> dict[str, Any]:
+    """The table with ``pick`` chosen, sorted by ``ssr_sim`` then ``n_params`` (stable, NaN
+    last), ranked, in the column order of the file."""
+    chosen = np.array(table["chosen"], dtype=bool)
+    chosen[pick] = True
+    order = np.lexsort((table["n_params"], table["ssr_sim"]))
+    out: dict[str, Any] = {"rank": np.arange(1, order.size + 1, dtype=np.int64)}
+    for name in _CANDIDATE_COLUMNS[1:]:
+        values = chosen if name == "chosen" else table[name]
+        out[name] = ([values[i] for i in order] if isinstance(values, list)
+                     else np.asarray(values)[order])
+    return out
 
 
 def _search_once(est, val, ranges: Ranges, requested: Ranges, rel_tol: float,
@@ -762,23 +815,22 @@ def _search_once(est, val, ranges: Ranges, requested: Ranges, rel_tol: float,
     data = _search_data(est, val, ranges)
     cands = _all_candidates(data)
     table = _candidate_table(cands, data, requested)
-    eligible = table
+    eligible = None
     if refine is not None:
         table = refine(data, cands, table)
-        eligible = table[table["method"] != "arx"]
-    pick = choose_structure(eligible, rel_tol=rel_tol)
-    row = table.loc[pick]
-    ny, nu, d = int(row["ny"]), int(row["nu"]), int(row["d"])
-    if row["method"] == "arx":
+        eligible = np.array([m != "arx" for m in table["method"]], dtype=bool)
+    pick = _choose(table, rel_tol, eligible)
+    ny, nu, d = (int(table[k][pick]) for k in ("ny", "nu", "d"))
+    if table["method"][pick] == "arx":
         r_aug = np.linalg.qr(data.r_est[:, data.columns(ny, d)], mode="r")
         chosen = _from_r(r_aug, ny, nu, d, data.n_est)
     else:
-        chosen = row["estimate"]
-    table = _ranked(table, pick)
-    figures = {"ssr_sim": float(row["ssr_sim"]), "ssr_pred": float(row["ssr_pred"]),
-               "fit_percent": float(row["fit_percent"]), "n_val": data.n_val}
-    return SearchResult(chosen=chosen, figures=figures, candidates=table, ranges=ranges,
-                        requested=requested)
+        chosen = table["estimate"][pick]
+    figures = {"ssr_sim": float(table["ssr_sim"][pick]),
+               "ssr_pred": float(table["ssr_pred"][pick]),
+               "fit_percent": float(table["fit_percent"][pick]), "n_val": data.n_val}
+    return SearchResult(chosen=chosen, figures=figures, table=_ranked(table, pick),
+                        ranges=ranges, requested=requested)
 
 
 def search_structure(
@@ -792,7 +844,7 @@ def search_structure(
     d: int | tuple[int, int] = (0, 8),
     rel_tol: float = DEFAULT_REL_TOL,
     widen: bool = True,
-    refine: Callable[..., pd.DataFrame] | None = None,
+    refine: Callable[..., Mapping[str, Any]] | None = None,
 ) -> SearchResult:
     """Fit every structure in the ranges, simulate each free-run on validation data, choose.
 
@@ -822,7 +874,7 @@ def search_structure(
     u lags d+1..d+nu_max, y]``, a 19 x 10 matrix for the default ranges), and its ``nu``
     candidates are leading-column prefixes of that factor, solved by back-substitution. The
     one-step validation SSR comes from the same identity with the R of the validation lags;
-    the free runs use :func:`scipy.signal.lfilter`. The default search (180 candidates, 6,000
+    the free runs use :func:`afrid.numerics.lfilter`. The default search (180 candidates, 6,000
     + 2,000 samples) takes about 35 ms (``benchmarks/bench_fit.py``).
 
     Parameters
@@ -836,8 +888,9 @@ def search_structure(
     widen : bool
         Widen a range once when the choice sits on its edge (``False``: only warn).
     refine : callable, optional
-        ``refine(data, candidates, table) -> table``: re-estimates some candidates and marks
-        them with their ``method``; only those are then eligible.
+        ``refine(data, candidates, table) -> table`` (the table as columns, name -> array or
+        list): re-estimates some candidates and marks them with their ``method``; only those
+        are then eligible; the chosen one's estimate is in its ``estimate`` column.
 
     Returns
     -------

@@ -46,6 +46,7 @@ __all__ = [
     "ArrowTable",
     "read_table",
     "write_table",
+    "arrow_array",
     "write_text",
     "write_bytes",
     "write_batches",
@@ -210,6 +211,34 @@ def _chunk_values(chunk: pa.Array) -> np.ndarray:
     return chunk.to_numpy(zero_copy_only=False)
 
 
+def _string_values(chunk: pa.Array) -> np.ndarray | None:
+    """A null-free (large) string array as numpy text, from its offsets and data buffers.
+
+    ``None`` for any other array. Arrow's own ``to_numpy`` imports pandas (0.3 s) and its
+    ``cast`` / ``dictionary_encode`` pyarrow.compute (0.06 s); the rows go through their
+    distinct values (an ``op`` column holds a few), so only those are decoded.
+    """
+    t = chunk.type
+    if chunk.null_count or not (pa.types.is_string(t) or pa.types.is_large_string(t)):
+        return None
+    n = len(chunk)
+    width = 4 if pa.types.is_string(t) else 8
+    offsets = np.frombuffer(chunk.buffers()[1], dtype=f"i{width}", count=n + 1,
+                            offset=chunk.offset * width).astype(np.int64)
+    lengths = np.diff(offsets)
+    longest = int(lengths.max()) if n else 0
+    if longest == 0 or chunk.buffers()[2] is None:
+        return np.full(n, "", dtype=str)
+    data = np.frombuffer(chunk.buffers()[2], dtype=np.uint8)
+    cols = np.arange(longest)
+    inside = cols < lengths[:, None]
+    fixed = np.where(inside, data[np.where(inside, offsets[:-1, None] + cols, 0)], 0)
+    keys = np.ascontiguousarray(fixed.astype(np.uint8)).view(f"V{longest}").reshape(n)
+    distinct, codes = np.unique(keys, return_inverse=True)
+    names = [bytes(v).rstrip(b"\0").decode() for v in distinct]
+    return np.array(names, dtype=str)[codes.reshape(n)]
+
+
 def _column_values(column: pa.ChunkedArray) -> np.ndarray:
     chunks = [_chunk_values(c) for c in column.chunks]
     if not chunks:
@@ -224,6 +253,63 @@ def _arrow_array(values: np.ndarray) -> pa.Array:
         data = np.ascontiguousarray(values)
         return pa.Array.from_buffers(pa.float64(), data.size, [None, pa.py_buffer(data)])
     return pa.array(values)
+
+
+def _validity(values: Any) -> tuple[np.ndarray | None, pa.Buffer | None, int]:
+    """The null mask of ``values`` (``None`` entries), its Arrow bitmap and null count."""
+    if isinstance(values, np.ndarray) and values.dtype != object:
+        return None, None, 0
+    null = np.fromiter((v is None for v in values), dtype=bool, count=len(values))
+    count = int(null.sum())
+    if not count:
+        return None, None, 0
+    return null, pa.py_buffer(np.packbits(~null, bitorder="little")), count
+
+
+def _offsets(lengths: np.ndarray) -> pa.Buffer:
+    offsets = np.zeros(lengths.size + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return pa.py_buffer(offsets)
+
+
+def arrow_array(values: Any, type: pa.DataType) -> pa.Array:
+    """``pa.array(values, type=type)`` for float64, int64, bool, (large) string and
+    list<float64> columns, ``None`` entries as nulls, built from buffers.
+
+    ``pa.array`` imports pandas (0.3 s of a command's start-up) to look for pandas objects
+    in its argument, even for a list of floats (see :func:`_chunk_values`).
+    """
+    n = len(values)
+    null, validity, count = _validity(values)
+
+    def filled(fill: Any) -> Any:
+        return values if null is None else [fill if v is None else v for v in values]
+
+    if type in (pa.float64(), pa.int64()):
+        data = np.asarray(filled(0), dtype=np.float64 if type == pa.float64() else np.int64)
+        if data.shape != (n,):
+            raise TypeError(f"expected {n} numbers, got shape {data.shape}")
+        return pa.Array.from_buffers(type, n, [validity, pa.py_buffer(np.ascontiguousarray(
+            data))], null_count=count)
+    if type == pa.bool_():
+        bits = np.packbits(np.asarray(filled(False), dtype=bool), bitorder="little")
+        return pa.Array.from_buffers(type, n, [validity, pa.py_buffer(bits)],
+                                     null_count=count)
+    if type in (pa.string(), pa.large_string()):
+        encoded = [str(v).encode() for v in filled("")]
+        lengths = np.fromiter(map(len, encoded), dtype=np.int64, count=n)
+        offsets = np.zeros(n + 1, dtype=np.int32 if type == pa.string() else np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        return pa.Array.from_buffers(type, n, [validity, pa.py_buffer(offsets),
+                                               pa.py_buffer(b"".join(encoded))],
+                                     null_count=count)
+    if type == pa.list_(pa.float64()):
+        rows = [np.asarray(v, dtype=np.float64).reshape(-1) for v in filled(())]
+        child = np.concatenate(rows) if rows else np.empty(0)
+        lengths = np.fromiter((r.size for r in rows), dtype=np.int64, count=n)
+        return pa.Array.from_buffers(type, n, [validity, _offsets(lengths)], null_count=count,
+                                     children=[arrow_array(child, pa.float64())])
+    raise TypeError(f"arrow_array: no builder for {type}")
 
 
 def _missing(source: str, col: str, have: Iterable[str]) -> SchemaError:
@@ -282,8 +368,14 @@ class ArrowTable:
         return _numeric(_column_values(column), column.type, self.source, col, finite)
 
     def strings(self, col: str) -> np.ndarray:
-        return np.asarray(self.arrow.column(col).cast(pa.string()).to_numpy(
-            zero_copy_only=False), dtype=str)
+        column = self.arrow.column(col)
+        parts = [_string_values(c) for c in column.chunks]
+        if any(p is None for p in parts):
+            return np.asarray(column.cast(pa.string()).to_numpy(zero_copy_only=False),
+                              dtype=str)
+        if not parts:
+            return np.empty(0, dtype=str)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def with_columns(self, columns: Mapping[str, np.ndarray]) -> pa.Table:
         out = self.arrow

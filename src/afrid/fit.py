@@ -11,25 +11,28 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
-from .arx import DEFAULT_REL_TOL, SearchResult, search_structure
+from .arx import DEFAULT_REL_TOL, SearchResult, candidates_frame, search_structure
 from .errors import DataError, IdentificationError, SchemaError
-from .files import Table
+from .files import ArrowTable, Table
 from .model import LocalARX
-from .oe import refine_candidates
 from .paths import path_spec
 from .preprocess import antialias_filter, prefilter
 from .resid import input_records, model_residuals, residual_test
 from .validators import check_sample_time, finite, same_time, time_step
 
+if TYPE_CHECKING:  # pandas loads only where the candidates DataFrame is asked for (0.3 s)
+    import pandas as pd
+
 #: estimation methods of :func:`fit_local_model`
 METHODS = ("arx", "oe")
 
-__all__ = ["METHODS", "Experiment", "FitResult", "experiment_from_table", "fit_local_model"]
+__all__ = ["METHODS", "Experiment", "FitResult", "experiment_from_table", "fit_local_model",
+           "candidates_arrow"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -92,12 +95,14 @@ class Experiment:
         return prefilter(self.du, self.prefilter)
 
 
-def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
+def experiment_from_table(table: Table | ArrowTable, *, op: str, path: str) -> Experiment:
     """The experiment ``op``/``path`` of a preprocessed signal table.
 
     A table with string columns ``op`` and ``path`` may stack several experiments; the rows of
     the requested one are taken. A table without them is one experiment, named by its
-    ``experiments`` metadata. The steady state comes from ``experiments["OP/path"]``.
+    ``experiments`` metadata. The steady state comes from ``experiments["OP/path"]``. An
+    :class:`~afrid.files.ArrowTable` (``afrid fit`` reads one: no pandas) gives the same
+    experiment as a :class:`~afrid.files.Table`.
 
     Raises
     ------
@@ -109,22 +114,24 @@ def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
     spec = path_spec(path)
     src = table.source
     key = f"{op}/{path}"
-    frame = table.frame
     experiments = table.meta.get("experiments")
     if not isinstance(experiments, Mapping):
         raise SchemaError(
             f"{src}: has no 'experiments' metadata with the steady state; is it the output of "
             "'afrid preprocess'?"
         )
-    if "op" in frame.columns and "path" in frame.columns:
-        mask = (frame["op"].astype(str) == op) & (frame["path"].astype(str) == path)
+    rows = None  # all of them
+    if "op" in table.columns and "path" in table.columns:
+        ops, paths = table.strings("op"), table.strings("path")
+        mask = (ops == op) & (paths == path)
         if not mask.any():
-            held = sorted({f"{o}/{p}" for o, p in zip(frame["op"], frame["path"], strict=True)})
+            held = sorted({f"{o}/{p}" for o, p in zip(ops, paths, strict=True)})
             raise SchemaError(
                 f"{src}: holds no {key} experiment (it holds {', '.join(held) or 'none'}); "
                 "pick another --op / --path or another file"
             )
-        frame = frame[mask]
+        if not mask.all():
+            rows = np.flatnonzero(mask)
     elif key not in experiments:
         raise SchemaError(
             f"{src}: holds no {key} experiment (its metadata describes "
@@ -140,10 +147,9 @@ def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
             raise SchemaError(f"{src}: the steady state of {key} lacks {k!r}")
         values[k] = finite(steady[k], f"{src}: experiments[{key!r}][{k!r}]", error=SchemaError)
     u_col, y_col = spec.input, spec.output
-    part = Table(frame=frame, meta=table.meta, source=f"{src} ({key})")
-    for col in ("time", u_col, y_col):
-        part.numeric(col, finite=True)
-    time = frame["time"].to_numpy(dtype=float)
+    part = _rows(table, rows, f"{src} ({key})")
+    columns = {col: part.numeric(col, finite=True) for col in ("time", u_col, y_col)}
+    time = columns["time"]
     if time.size < 2:
         raise DataError(f"{src}: {key} has {time.size} sample(s); a fit needs a record")
     ts = time_step(time, f"{src} ({key})")
@@ -153,14 +159,53 @@ def experiment_from_table(table: Table, *, op: str, path: str) -> Experiment:
         check_sample_time(ts, declared, f"{src} ({key})", "the metadata's sample_time")
         ts = declared  # the exact value, not the mean of rounded time stamps
     return Experiment(
-        op=op, path=path, u=frame[u_col].to_numpy(dtype=float),
-        y=frame[y_col].to_numpy(dtype=float), u_e=values[spec.u_key], y_e=values[spec.y_key],
+        op=op, path=path, u=columns[u_col], y=columns[y_col], u_e=values[spec.u_key],
+        y_e=values[spec.y_key],
         ne_e=values["ne_e"], tr_e=values["tr_e"], sample_time=ts, source=src, steady=steady,
         prefilter=_output_filter(table, ts),
     )
 
 
-def _output_filter(table: Table, sample_time: float) -> np.ndarray | None:
+def _rows(table: Table | ArrowTable, rows: np.ndarray | None, source: str
+          ) -> Table | ArrowTable:
+    """The table's rows at positions ``rows`` (``None``: all), named ``source``."""
+    if isinstance(table, ArrowTable):
+        data = table.arrow
+        if rows is not None and rows[-1] - rows[0] + 1 == rows.size:
+            data = data.slice(int(rows[0]), int(rows.size))  # a stacked file's block
+        elif rows is not None:
+            import pyarrow as pa
+
+            data = data.take(pa.Array.from_buffers(pa.int64(), rows.size,
+                                                   [None, pa.py_buffer(rows.astype(np.int64))]))
+        return ArrowTable(arrow=data, meta=table.meta, source=source)
+    frame = table.frame if rows is None else table.frame.iloc[rows]
+    return Table(frame=frame, meta=table.meta, source=source)
+
+
+#: the Arrow types of the candidates file's columns (the file pandas wrote before)
+_CANDIDATE_TYPES = {
+    **dict.fromkeys(("rank", "ny", "nu", "d", "n_params", "n_est", "n_val"), "int64"),
+    **dict.fromkeys(("ssr_sim", "ssr_pred", "fit_percent", "max_pole", "cond"), "float64"),
+    **dict.fromkeys(("stable", "identifiable", "chosen", "widened"), "bool"),
+    "a": "list", "b": "list", "method": "large_string",
+}
+
+
+def candidates_arrow(table: Mapping[str, Any]) -> Any:
+    """A candidates table (columns, :attr:`FitResult.table`) as an Arrow table for its file,
+    built without pandas."""
+    import pyarrow as pa
+
+    from .files import arrow_array
+
+    types = {"int64": pa.int64(), "float64": pa.float64(), "bool": pa.bool_(),
+             "list": pa.list_(pa.float64()), "large_string": pa.large_string()}
+    return pa.table({name: arrow_array(table[name], types[_CANDIDATE_TYPES[name]])
+                     for name in table})
+
+
+def _output_filter(table: Table | ArrowTable, sample_time: float) -> np.ndarray | None:
     """Model-rate taps of the anti-alias filter the table's measured channels went through.
 
     ``None`` when the metadata does not describe one (a table not made by
@@ -185,12 +230,20 @@ def _output_filter(table: Table, sample_time: float) -> np.ndarray | None:
 
 @dataclass(frozen=True, kw_only=True)
 class FitResult:
-    """The identified local model, the table of every candidate structure, the search."""
+    """The identified local model, the table of every candidate structure, the search.
+
+    ``table`` is the candidates table as columns (:attr:`afrid.arx.SearchResult.table`),
+    :attr:`candidates` the same as a DataFrame.
+    """
 
     model: LocalARX
-    candidates: pd.DataFrame
+    table: Mapping[str, Any]
     figures: Mapping[str, Any]
     search: SearchResult | None = None
+
+    @cached_property
+    def candidates(self) -> pd.DataFrame:
+        return candidates_frame(self.table)
 
 
 @dataclass(frozen=True)
@@ -298,7 +351,7 @@ def fit_local_model(
         As :func:`afrid.arx.search_structure`.
     method : {"arx", "oe"}
         Least squares, or output-error refinement of a shortlist of candidates
-        (:func:`afrid.oe.refine_candidates`).
+        (:func:`afrid.oe.refine_candidates`; scipy.optimize, imported then).
     prefilter : bool
         Let the fit see the command through the model-rate counterpart of the anti-alias
         filter the output went through (:attr:`Experiment.du_seen`; default). ``False``: the
@@ -327,10 +380,13 @@ def fit_local_model(
     val_list = list(val) if val is not None else []
     _check_roles(data, val_list)
     rec = _records(data, None if val is None else val_list, val_fraction, prefilter)
+    refine = None
+    if method == "oe":
+        from .oe import refine_candidates as refine  # scipy.optimize: only for --method oe
     try:
         result = search_structure(
             rec.est_u, rec.est_y, rec.val_u, rec.val_y, ny=ny, nu=nu, d=d, rel_tol=rel_tol,
-            widen=widen, refine=refine_candidates if method == "oe" else None,
+            widen=widen, refine=refine,
         )
     except (IdentificationError, DataError) as exc:
         spec = path_spec(first.path)
@@ -347,5 +403,5 @@ def fit_local_model(
         op=first.op, path=first.path, sample_time=first.sample_time,
         quality=_quality(result, rec, prefilter),
     )
-    return FitResult(model=model, candidates=result.candidates, figures=dict(result.figures),
+    return FitResult(model=model, table=result.table, figures=dict(result.figures),
                      search=result)

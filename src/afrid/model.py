@@ -193,7 +193,7 @@ class LocalARX:
 
     def step_response(self, n: int, amplitude: float = 1.0) -> np.ndarray:
         """Deviation response to a step of ``amplitude`` at k = 0, ``n`` samples."""
-        from scipy.signal import lfilter
+        from .numerics import lfilter
 
         u = np.full(n, amplitude)
         return lfilter(np.concatenate(([0.0], self.b)), np.concatenate(([1.0], self.a)), u)

@@ -21,7 +21,7 @@ import pyarrow as pa
 
 from . import __version__
 from .errors import ModelError, SchemaError
-from .files import ArrowTable, Table, read_table, write_table
+from .files import ArrowTable, Table, arrow_array, read_table, write_table
 from .model import LocalARX, Network, PathNetwork, Validity
 from .validators import finite, number, positive, whole, width
 
@@ -47,18 +47,18 @@ def _quality_column(name: str, values: list[Any]) -> pa.Array:
     """One quality figure over the models as a typed column (null where a model lacks it)."""
     present = [v for v in values if v is not None]
     if all(isinstance(v, (list, tuple, np.ndarray)) for v in present):
-        return pa.array([None if v is None else [float(x) for x in v] for v in values],
-                        type=pa.list_(pa.float64()))
+        return arrow_array([None if v is None else [float(x) for x in v] for v in values],
+                           pa.list_(pa.float64()))
     if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in present):
-        return pa.array([None if v is None else int(v) for v in values], type=pa.int64())
+        return arrow_array([None if v is None else int(v) for v in values], pa.int64())
     # a residual test's pass / fail and the estimation method (afrid.resid, afrid.oe)
     if all(isinstance(v, (bool, np.bool_)) for v in present):
-        return pa.array([None if v is None else bool(v) for v in values], type=pa.bool_())
+        return arrow_array([None if v is None else bool(v) for v in values], pa.bool_())
     if all(isinstance(v, str) for v in present):
-        return pa.array(values, type=pa.string())
+        return arrow_array(values, pa.string())
     try:
-        return pa.array([None if v is None else float(finite(v, name, error=ModelError))
-                         for v in values], type=pa.float64())
+        return arrow_array([None if v is None else float(finite(v, name, error=ModelError))
+                            for v in values], pa.float64())
     except ModelError as exc:
         raise ModelError(
             f"quality figure {name!r} must be finite numbers, whole numbers, lists of numbers, "
@@ -69,16 +69,16 @@ def _quality_column(name: str, values: list[Any]) -> pa.Array:
 def local_models_to_arrow(models: Sequence[LocalARX]) -> pa.Table:
     """One row per model: the contract's columns, ``sample_time`` and every quality figure."""
     columns: dict[str, pa.Array] = {
-        "op": pa.array([m.op for m in models], type=pa.string()),
-        "path": pa.array([m.path for m in models], type=pa.string()),
-        **{k: pa.array([getattr(m, k) for m in models], type=pa.float64())
+        "op": arrow_array([m.op for m in models], pa.string()),
+        "path": arrow_array([m.path for m in models], pa.string()),
+        **{k: arrow_array([getattr(m, k) for m in models], pa.float64())
            for k in ("ne_e", "tr_e", "u_e", "y_e")},
-        **{k: pa.array([getattr(m, k) for m in models], type=pa.int64())
+        **{k: arrow_array([getattr(m, k) for m in models], pa.int64())
            for k in ("ny", "nu", "d")},
-        "a": pa.array([m.a.tolist() for m in models], type=pa.list_(pa.float64())),
-        "b": pa.array([m.b.tolist() for m in models], type=pa.list_(pa.float64())),
-        "c": pa.array([m.c for m in models], type=pa.float64()),
-        "sample_time": pa.array([m.sample_time for m in models], type=pa.float64()),
+        "a": arrow_array([m.a.tolist() for m in models], pa.list_(pa.float64())),
+        "b": arrow_array([m.b.tolist() for m in models], pa.list_(pa.float64())),
+        "c": arrow_array([m.c for m in models], pa.float64()),
+        "sample_time": arrow_array([m.sample_time for m in models], pa.float64()),
     }
     names = list(dict.fromkeys(k for m in models for k in m.quality))
     for name in names:
@@ -187,8 +187,8 @@ def network_to_arrow(network: Network) -> pa.Table:
     validities = [v for p in network.paths() for v in p.validities]
     table = local_models_to_arrow(models)
     for col in SIGMA_COLUMNS:
-        table = table.append_column(col, pa.array([getattr(v, col) for v in validities],
-                                                   type=pa.float64()))
+        table = table.append_column(col, arrow_array([getattr(v, col) for v in validities],
+                                                     pa.float64()))
     return table
 
 

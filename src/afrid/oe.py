@@ -10,7 +10,7 @@ free-run simulation error on the estimation records,
 
 with :func:`scipy.optimize.least_squares` (Levenberg-Marquardt) and the exact Jacobian:
 ``d ys(k) / d a_i = -ys(k-i) / A(q)`` and ``d ys(k) / d b_j = u(k-j) / A(q)``, one
-:func:`scipy.signal.lfilter` call per parameter. The covariance is the Gauss-Newton one,
+:func:`afrid.numerics.lfilter` call per parameter. The covariance is the Gauss-Newton one,
 ``sigma^2 (J^T J)^-1`` with ``sigma^2 = V / (n - p)``. docs/identification.md says when it
 helps and what it costs.
 """
@@ -18,13 +18,13 @@ helps and what it costs.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import pandas as pd
-from scipy.signal import lfilter, lfiltic
 
 from .arx import ArxEstimate, Candidate, _sim_figures
+from .numerics import lfilter, lfiltic
 
 __all__ = ["refine_oe", "refine_candidates", "SHORTLIST"]
 
@@ -131,26 +131,32 @@ def refine_oe(est: ArxEstimate, segs: list[tuple[np.ndarray, np.ndarray]], start
     )
 
 
-def _shortlist(table: pd.DataFrame) -> list[int]:
-    ok = table[table["stable"] & np.isfinite(table["ssr_sim"])]
-    best = ok.sort_values("ssr_sim").head(SHORTLIST).index.tolist()
-    per_size = ok.loc[ok.groupby("n_params")["ssr_sim"].idxmin()].index.tolist()
+def _shortlist(table: Mapping[str, Any]) -> list[int]:
+    ssr = np.asarray(table["ssr_sim"], dtype=float)
+    ok = np.flatnonzero(np.asarray(table["stable"], dtype=bool) & np.isfinite(ssr))
+    best = ok[np.argsort(ssr[ok], kind="stable")][:SHORTLIST].tolist()
+    n_params = np.asarray(table["n_params"])[ok]
+    per_size = [int(ok[n_params == n][np.argmin(ssr[ok][n_params == n])])
+                for n in np.unique(n_params)]
     return list(dict.fromkeys(best + per_size))
 
 
-def refine_candidates(data: Any, cands: list[Candidate], table: pd.DataFrame) -> pd.DataFrame:
+def refine_candidates(data: Any, cands: list[Candidate], table: Mapping[str, Any]
+                      ) -> dict[str, Any]:
     """The search's hook: OE-refine a shortlist of candidates and re-score them.
 
     The shortlist is the :data:`SHORTLIST` stable candidates with the smallest least-squares
     free-run SSR plus the best of every parameter count. Each is refined on the estimation
     records (:func:`refine_oe`) and simulated free-run on the validation records; its row
     gets ``method = "oe"`` and the refined figures (``ssr_pred`` stays the least-squares
-    one-step figure of the refined parameters).
+    one-step figure of the refined parameters). ``table`` is the candidates table as columns
+    (:func:`afrid.arx.search_structure`); a new table is returned, with an ``estimate``
+    column (the refined :class:`~afrid.arx.ArxEstimate`, ``None`` elsewhere).
     """
     from .arx import _from_r
 
-    table = table.copy()
-    table["estimate"] = None
+    table = {k: list(v) if isinstance(v, list) else np.array(v) for k, v in table.items()}
+    table["estimate"] = [None] * len(table["method"])
     lag = data.ranges.lag
     for i in _shortlist(table):
         c = cands[i]
@@ -161,11 +167,11 @@ def refine_candidates(data: Any, cands: list[Candidate], table: pd.DataFrame) ->
         rv = data.r_val[:, data.columns(c.ny, c.d)]
         res = rv[:, -1] - rv[:, : c.n_params] @ est.theta
         pole = float(np.max(np.abs(np.roots(np.concatenate(([1.0], est.a))))))
-        table.loc[i, ["ssr_sim", "fit_percent", "ssr_pred", "max_pole"]] = (
-            ssr_sim, fit, float(res @ res), pole)
-        table.loc[i, "stable"] = bool(pole < 1.0 and math.isfinite(ssr_sim))
-        table.loc[i, "method"] = "oe"
-        table.at[i, "a"] = est.a.tolist()
-        table.at[i, "b"] = est.b.tolist()
-        table.at[i, "estimate"] = est
+        table["ssr_sim"][i], table["fit_percent"][i] = ssr_sim, fit
+        table["ssr_pred"][i], table["max_pole"][i] = float(res @ res), pole
+        table["stable"][i] = bool(pole < 1.0 and math.isfinite(ssr_sim))
+        table["method"][i] = "oe"
+        table["a"][i] = est.a.tolist()
+        table["b"][i] = est.b.tolist()
+        table["estimate"][i] = est
     return table

@@ -25,15 +25,18 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .errors import DataError, SchemaError
+from .numerics import kaiser_lowpass, kaiserord
 from .paths import LTH, path_spec
 from .timing import EngineGeometry
 from .validators import RAW_LOG_RTOL, positive, time_step, whole_ratio
+
+if TYPE_CHECKING:  # pandas loads where a raw log is preprocessed, not for a fit's filter
+    import pandas as pd
 
 __all__ = [
     "AntiAliasFilter",
@@ -110,11 +113,10 @@ class AntiAliasFilter:
 @lru_cache(maxsize=16)
 def _design(rate: float, sample_time: float, f_pass: float, f_stop: float,
             attenuation: float) -> np.ndarray:
-    from scipy.signal import firwin, kaiserord
-
+    # scipy.signal's kaiserord and firwin, in numpy (afrid.numerics: no scipy.signal import)
     numtaps, beta = kaiserord(attenuation, (f_stop - f_pass) / (0.5 * rate))
     numtaps |= 1  # odd: a whole-sample centre, so the filter has no delay at all
-    taps = firwin(numtaps, 0.5 * (f_pass + f_stop), window=("kaiser", beta), fs=rate)
+    taps = kaiser_lowpass(numtaps, 0.5 * (f_pass + f_stop), beta, rate)
     taps.setflags(write=False)
     return taps
 
@@ -261,7 +263,9 @@ def _column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
         have = ", ".join(map(str, frame.columns)) or "none"
         raise SchemaError(f"{source}: column {name!r} is missing (columns: {have}); add it")
     col = frame[name]
-    if not pd.api.types.is_numeric_dtype(col.dtype):
+    from pandas.api.types import is_numeric_dtype
+
+    if not is_numeric_dtype(col.dtype):
         raise SchemaError(f"{source}: column {name!r} must be numeric, got {col.dtype}")
     return col.to_numpy(dtype=float)
 
@@ -499,6 +503,8 @@ def preprocess_experiment(
         out["ma"] = ma_e * lam_k / lambda_e
     else:
         out["mf"] = mf_e * lambda_e / lam_k
+    import pandas as pd
+
     result = pd.DataFrame(out)
     result["op"] = op
     result["path"] = path
@@ -566,7 +572,12 @@ def preprocess(
         experiments[key] = exp
         parts.append(out)
         filt_meta = antialias_filter(exp["raw_rate"], sample_time).describe()
-    result = pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
+    if len(parts) > 1:
+        import pandas as pd
+
+        result = pd.concat(parts, ignore_index=True)
+    else:
+        result = parts[0]
     meta = {"sample_time": float(sample_time), "experiments": experiments,
             "preprocess": {"filter": filt_meta, "held": list(HELD), "measured": list(MEASURED),
                            "lth": kwargs.get("lth", LTH)}}
@@ -600,6 +611,8 @@ def merge(results: Sequence[Preprocessed], *, sources: Sequence[str] | None = No
         raise DataError(
             f"the inputs have different sample times ({listed}); give one (--sample-time)"
         )
+    import pandas as pd
+
     frame = pd.concat([r.frame for r in results], ignore_index=True)
     meta = dict(results[0].meta)
     meta["experiments"] = experiments

@@ -126,7 +126,7 @@ def residual_test(e: Any, u: Any, *, max_lag: int = MAX_LAG, level: float = LEVE
     >>> round(t.auto_bound, 4), t.white, t.independent
     (0.0407, True, True)
     """
-    from scipy.stats import norm
+    from .numerics import normal_quantile  # scipy.stats' norm.ppf without its import
 
     es, us = _records(e), _records(u)
     if len(es) != len(us) or any(x.size != y.size for x, y in zip(es, us, strict=True)):
@@ -144,7 +144,7 @@ def residual_test(e: Any, u: Any, *, max_lag: int = MAX_LAG, level: float = LEVE
     if not (ree[0] > 0 and ruu[0] > 0):
         raise ValueError("residual tests need non-constant residuals and input")
     rho_e, rho_u = ree / ree[0], ruu / ruu[0]
-    z = float(norm.ppf(0.5 + level / 2))
+    z = normal_quantile(0.5 + level / 2)
     # sum over k = -M..M of rho_e(k) rho_u(k): both are even functions of k
     p = float(rho_e[0] * rho_u[0] + 2.0 * np.sum(rho_e[1:] * rho_u[1:]))
     return ResidualTest(

@@ -121,17 +121,20 @@ def fit_files(
         Unreadable files, a missing experiment, an unidentifiable search (the message names
         the files).
     """
+    import numpy as np
+
     from .arx import DEFAULT_REL_TOL
     from .files import display_name, read_table, write_table
-    from .fit import experiment_from_table, fit_local_model
+    from .fit import candidates_arrow, experiment_from_table, fit_local_model
     from .modelfiles import write_local_models
 
-    experiments = [experiment_from_table(read_table(p, kind="signals", min_rows=1), op=op,
-                                         path=path) for p in sources]
+    # Arrow tables: a fit never imports pandas (0.3 s of its start-up)
+    experiments = [experiment_from_table(read_table(p, kind="signals", min_rows=1, arrow=True),
+                                         op=op, path=path) for p in sources]
     val = None
     if val_path is not None:
-        val = [experiment_from_table(read_table(val_path, kind="signals", min_rows=1), op=op,
-                                     path=path)]
+        val = [experiment_from_table(read_table(val_path, kind="signals", min_rows=1,
+                                                arrow=True), op=op, path=path)]
     fraction = 0.3 if search.val_fraction is None else search.val_fraction
     ranges = search.ranges
 
@@ -152,14 +155,15 @@ def fit_files(
         },
     }
     if candidates is not None:
-        write_table(result.candidates, candidates, kind="candidates",
+        write_table(candidates_arrow(result.table), candidates, kind="candidates",
                     meta={**meta, "op": op, "path": path})
     write_local_models([m], output, **meta)
 
     q = m.quality
-    n_unstable = int((~result.candidates["stable"]).sum())
+    n_unstable = int(np.count_nonzero(~np.asarray(result.table["stable"], dtype=bool)))
+    n_candidates = len(result.table["stable"])
     return [
-        f"{op}/{path}: chose ny={m.ny}, nu={m.nu}, d={m.d} of {len(result.candidates)} "
+        f"{op}/{path}: chose ny={m.ny}, nu={m.nu}, d={m.d} of {n_candidates} "
         f"candidates ({n_unstable} unstable); ssr_sim={q['ssr_sim']:.6g}, "
         f"fit={q['fit_percent']:.1f} %, n_est={q['n_est']}, n_val={q['n_val']}, "
         f"max pole {m.max_pole_modulus:.3f}, cond {q['cond']:.3g}",

@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import ModelError
 from .model import LocalARX
+from .numerics import lfilter, normal_quantile
 
 __all__ = ["Band", "parameter_covariance", "delta_band", "gain_band", "time_constant_band",
            "step_band", "DEFAULT_LEVEL"]
@@ -59,11 +60,9 @@ def parameter_covariance(model: LocalARX) -> np.ndarray:
 
 
 def _z(level: float) -> float:
-    from scipy.stats import norm
-
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must be in (0, 1), got {level!r}")
-    return float(norm.ppf(0.5 + level / 2.0))
+    return normal_quantile(0.5 + level / 2.0)
 
 
 def _theta(model: LocalARX) -> np.ndarray:
@@ -129,8 +128,6 @@ def time_constant_band(model: LocalARX, level: float = DEFAULT_LEVEL) -> Band:
 
 def step_band(model: LocalARX, n: int, level: float = DEFAULT_LEVEL) -> Band:
     """Unit step response (``n`` samples from the step at k = 0) with its pointwise band."""
-    from scipy.signal import lfilter
-
     ones = np.ones(int(n))
 
     def step(theta: np.ndarray) -> np.ndarray:

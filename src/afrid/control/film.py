@@ -46,10 +46,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
-from scipy.signal import lfilter
 
 from ..errors import ModelError
 from ..model import LocalARX
+from ..numerics import lfilter  # scipy.signal's, without its import (0.9 s; afrid inspect)
 from ..validators import non_negative
 from ..wallfilm import film_arx
 
