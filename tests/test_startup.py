@@ -77,3 +77,19 @@ def test_model_paper_and_assemble_load_neither_scipy_nor_pandas(models, tmp_path
     assert loaded("model", "paper", "-o", tmp_path / "p.parquet") == set()
     assert loaded("assemble", models["air"], models["fuel"], "-o",
                   tmp_path / "n.parquet") == set()
+
+
+def test_inspect_loads_scipy_optimize_for_the_film_fits_only(models):
+    got = loaded("inspect", "--model", models["paper"])
+    assert got <= {"scipy.optimize", "scipy.linalg", "scipy.special"}, got  # control.film
+
+
+def test_scenario_loads_neither_scipy_nor_pandas(models, tmp_path):
+    assert loaded("scenario", "fig14", "--model", models["paper"], "-o",
+                  tmp_path / "s.parquet") == set()
+
+
+def test_validate_loads_no_scipy(models, tmp_path):
+    got = loaded("validate", "--model", models["paper"],
+                 DATA / "validation" / "OP1-air.parquet", "-o", tmp_path / "v.parquet")
+    assert not {m for m in got if m.startswith("scipy")}, got

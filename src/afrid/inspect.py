@@ -9,18 +9,21 @@ column does not apply to the row's path.
 
 from __future__ import annotations
 
-from typing import Any
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .control.film import fit_film, fit_manifold
 from .errors import ModelError
 from .model import LocalARX, Network
 from .uncertainty import DEFAULT_LEVEL, gain_band, time_constant_band
 
-__all__ = ["local_model_summary", "summary_records", "format_summary", "BAND_COLUMNS",
-           "PHYSICAL_COLUMNS"]
+if TYPE_CHECKING:  # pandas loads only for local_model_summary's DataFrame (0.3 s)
+    import pandas as pd
+
+__all__ = ["local_model_summary", "summary_rows", "summary_records", "format_summary",
+           "BAND_COLUMNS", "PHYSICAL_COLUMNS"]
 
 #: the confidence bands of the summary (NaN for a model without a covariance)
 BAND_COLUMNS = ("gain_lower", "gain_upper", "time_constant_lower", "time_constant_upper")
@@ -55,6 +58,14 @@ def local_model_summary(network: Network, *, level: float = DEFAULT_LEVEL) -> pd
     """One row per local model: structure, static gain, poles, time constant, stability, and
     the ``level`` confidence bands of gain and time constant (delta method,
     :mod:`afrid.uncertainty`; ``level`` in column ``band_level``)."""
+    import pandas as pd
+
+    return pd.DataFrame(summary_rows(network, level=level))
+
+
+def summary_rows(network: Network, *, level: float = DEFAULT_LEVEL) -> list[dict[str, Any]]:
+    """The rows of :func:`local_model_summary`, one dict per local model (no pandas:
+    ``afrid inspect`` formats these)."""
     rows = []
     for p in network.paths():
         for m, v in zip(p.models, p.validities, strict=True):
@@ -70,7 +81,13 @@ def local_model_summary(network: Network, *, level: float = DEFAULT_LEVEL) -> pd
                 "sigma_tr_below": v.sigma_tr_below,
                 **_bands(m, level), "band_level": level, **_physical(m),
             })
-    return pd.DataFrame(rows)
+    return rows
+
+
+def _rows(summary: pd.DataFrame | list[dict[str, Any]]) -> list[dict[str, Any]]:
+    if isinstance(summary, list):
+        return [dict(r) for r in summary]
+    return summary.to_dict("records")
 
 
 def _fmt_pole(z: complex) -> str:
@@ -79,10 +96,11 @@ def _fmt_pole(z: complex) -> str:
     return f"{z.real:.4f}{z.imag:+.4f}j"
 
 
-def summary_records(summary: pd.DataFrame) -> list[dict[str, Any]]:
-    """JSON-ready records of :func:`local_model_summary` (poles as [re, im] pairs)."""
+def summary_records(summary: pd.DataFrame | list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """JSON-ready records of :func:`local_model_summary` (or :func:`summary_rows`; poles as
+    [re, im] pairs)."""
     out = []
-    for rec in summary.to_dict("records"):
+    for rec in _rows(summary):
         rec = {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.items()}
         rec["poles"] = [[z.real, z.imag] for z in rec["poles"]]
         for key in ("time_constant_s", "sigma_ne", "sigma_tr_above", "sigma_tr_below",
@@ -97,15 +115,18 @@ def _num(v: float, width: int, digits: int) -> str:
     return f"{'-':>{width}}" if not np.isfinite(v) else f"{v:>{width}.{digits}f}"
 
 
-def format_summary(summary: pd.DataFrame) -> str:
-    """The summary as a fixed-width text table for the terminal."""
-    level = f"{100 * summary['band_level'].iloc[0]:g} %" if len(summary) else ""
+def format_summary(summary: pd.DataFrame | list[dict[str, Any]]) -> str:
+    """The summary (:func:`local_model_summary` or :func:`summary_rows`) as a fixed-width
+    text table for the terminal."""
+    rows = _rows(summary)
+    level = f"{100 * rows[0]['band_level']:g} %" if rows else ""
     head = (f"{'path':<5} {'op':<5} {'ny':>2} {'nu':>2} {'d':>2} {'gain':>10} "
             f"{'gain ' + level:>21} {'|p|max':>7} {'tau[s]':>7} {'tau ' + level:>13} "
             f"{'stable':<6} {'X':>5} {'tauX[s]':>7} {'delay':>5} {'lag[s]':>6} "
             f"{'tauM[s]':>7} poles")
     lines = [head, "-" * len(head)]
-    for r in summary.itertuples():
+    for row in rows:
+        r = SimpleNamespace(**row)
         stable = "yes" if r.stable else "NO"
         gain = (f"{r.gain_lower:.5f}..{r.gain_upper:.5f}" if np.isfinite(r.gain_lower)
                 else "-")

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from .errors import ModelError
 
-__all__ = ["scenario", "SCENARIOS"]
+if TYPE_CHECKING:  # pandas loads only for scenario()'s DataFrame (0.3 s of start-up)
+    import pandas as pd
+
+__all__ = ["scenario", "scenario_columns", "SCENARIOS"]
 
 
 def _hold(values: list[float], seconds: float, dt: float) -> np.ndarray:
@@ -25,7 +29,16 @@ DURATIONS = {"fig13": 200.0, "fig14": 60.0}
 
 def scenario(name: str, sample_time: float = 0.1, *, max_samples: int | None = None
              ) -> pd.DataFrame:
-    """The paper's synthetic inputs as a signal table (``time, ne, tr, fp``).
+    """The paper's synthetic inputs as a signal table (``time, ne, tr, fp``): the columns of
+    :func:`scenario_columns` as a DataFrame."""
+    import pandas as pd
+
+    return pd.DataFrame(scenario_columns(name, sample_time, max_samples=max_samples))
+
+
+def scenario_columns(name: str, sample_time: float = 0.1, *, max_samples: int | None = None
+                     ) -> dict[str, np.ndarray]:
+    """The paper's synthetic inputs, column by column (``time, ne, tr, fp``).
 
     ``fig13``: throttle steps between 2 and 10 % every 10 s while the speed moves between
     1000 and 2000 1/min over 200 s (Fig. 13). ``fig14``: pulse width steps between 3.5 and
@@ -61,7 +74,7 @@ def scenario(name: str, sample_time: float = 0.1, *, max_samples: int | None = N
         tr = np.full(t.size, 6.25)
     else:
         raise ModelError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
-    return pd.DataFrame({"time": t, "ne": ne, "tr": tr, "fp": fp})
+    return {"time": t, "ne": ne, "tr": tr, "fp": fp}
 
 
 SCENARIOS = {

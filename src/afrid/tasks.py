@@ -188,8 +188,6 @@ def validate_file(model: str, data: str) -> list[Any]:
     list of afrid.validate.ExperimentResult
         Metrics and the measured and simulated series (validation records are short).
     """
-    from .files import read_table
-    from .modelfiles import read_network
-    from .validate import validate_table
+    from .validate import validate_file as run
 
-    return validate_table(read_network(model), read_table(data, kind="signals", min_rows=1))
+    return run(model, data)

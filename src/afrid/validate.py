@@ -20,9 +20,10 @@ import pandas as pd
 
 from .bench import small_signal_response
 from .errors import SchemaError
-from .files import Table, require_columns
+from .files import Table, read_table, require_columns
 from .fit import Experiment
 from .model import LocalARX, Network
+from .modelfiles import read_network
 from .paths import path_spec
 from .resid import ResidualTest, input_records, model_residuals, residual_test
 from .signals import experiments
@@ -31,6 +32,7 @@ from .uncertainty import gain_band
 from .validators import check_sample_time, time_step
 
 __all__ = ["local_residual_test", "metrics", "ExperimentResult", "validate_table",
+           "validate_file",
            "metrics_frame", "format_metrics", "METRIC_COLUMNS", "RESIDUAL_COLUMNS",
            "STEP_SECONDS", "step_error", "model_comparison"]
 
@@ -132,6 +134,17 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
         results.append(ExperimentResult(op=op, path=path, frame=out, metrics=m,
                                         in_network=op in pnet.ops))
     return results
+
+
+def validate_file(model: str, data: str) -> list[ExperimentResult]:
+    """:func:`validate_table` of the network file ``model`` on the preprocessed file ``data``.
+
+    The task of ``afrid validate``'s batches (:func:`afrid.tasks.validate_file`): this module
+    imports what a validation needs at its top, so a process pool's forkserver, which
+    imports the task's module once, hands its workers all of it (each worker importing
+    pandas and numpy itself took longer than validating the campaign's 18 files).
+    """
+    return validate_table(read_network(model), read_table(data, kind="signals", min_rows=1))
 
 
 def _residual_verdicts(error: np.ndarray, u: np.ndarray) -> dict[str, bool | None]:

@@ -40,11 +40,11 @@ def command(model_path: str, as_json: bool, plot_dir: str | None, level: float) 
     to stderr.
     """
     check_outputs({"--json": "-" if as_json else None}, plot_dir=plot_dir)
-    from ..inspect import format_summary, local_model_summary, summary_records
+    from ..inspect import format_summary, summary_records, summary_rows
     from ..modelfiles import read_network
 
     net = read_network(model_path)
-    summary = local_model_summary(net, level=level)
+    summary = summary_rows(net, level=level)  # no pandas: start-up (docs/dependencies.md)
     info(format_summary(summary))
     if as_json:
         echo_json({"file": model_path, "sample_time": net.sample_time, "delta": net.delta,

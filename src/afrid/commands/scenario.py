@@ -47,21 +47,26 @@ def command(name: str, model_path: str | None, no_simulate: bool, compare_path: 
         raise click.UsageError("--compare overlays a second response in the plot; give --plot "
                                "DIR (and no --no-simulate)")
     check_outputs({"-o": output}, inputs=(model_path, compare_path), plot_dir=plot_dir)
-    from ..files import Table, display_name, write_table
-    from ..scenario import SCENARIOS, scenario
+    import pyarrow as pa
+
+    from ..files import ArrowTable, Table, arrow_array, display_name, write_table
+    from ..scenario import SCENARIOS, scenario, scenario_columns
     from ..simulate import simulate_table
 
     net = _network(model_path)
-    frame = scenario(name, net.sample_time, max_samples=max_samples)
+    # Arrow, not pandas, between the scenario and the file (start-up: docs/dependencies.md)
+    columns = scenario_columns(name, net.sample_time, max_samples=max_samples)
+    data = pa.table({k: arrow_array(v, pa.float64()) for k, v in columns.items()})
     if not no_simulate:
-        frame = simulate_table(net, Table(frame=frame, source=name))
-    write_table(frame, output, kind="signals",
+        data = simulate_table(net, ArrowTable(arrow=data, source=name))
+    write_table(data, output, kind="signals",
                 meta={"scenario": name, "description": SCENARIOS[name],
                       "sample_time": net.sample_time, "model": model_path or "paper"})
-    info(f"scenario {name}: {len(frame)} samples -> {display_name(output, output=True)}")
+    info(f"scenario {name}: {data.num_rows} samples -> {display_name(output, output=True)}")
     if plot_dir is not None:
         from ..plots import plot_scenario, save_figure
 
+        frame = data.to_pandas()
         reference = None
         if compare_path is not None:
             ref_net = _network(None if compare_path == "paper" else compare_path)

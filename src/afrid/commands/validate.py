@@ -52,8 +52,7 @@ def command(model_path, data_paths, output, plot_dir, as_json, series, jobs, sch
 
     from ..batch import Task, raise_failures, run_batch
     from ..files import write_table
-    from ..tasks import validate_file
-    from ..validate import format_metrics, metrics_frame
+    from ..validate import format_metrics, metrics_frame, validate_file
 
     tasks = [Task(label=path, func=validate_file, kwargs={"model": model_path, "data": path})
              for path in data_paths]
