@@ -67,12 +67,13 @@ def main() -> None:
     for (name, _), t in zip(commands.items(), timings, strict=True):
         extra = f"  (+{t.wall - floor.wall:.3f} s over the floor)" if t is not floor else ""
         print(f"{name:<52} {t}{extra}")
-    sim = timings[2]
+    by_name = dict(zip(commands, timings, strict=True))
+    sim = by_name["afrid simulate, 10 rows"]
     verdict = ("ok" if sim.wall <= TARGET else "SLOW") + (
         ", moonshot ok" if sim.wall <= MOONSHOT else "")
     print(f"afrid simulate on 10 rows: {sim.wall:.3f} s (target <= {TARGET} s, moonshot <= "
           f"{MOONSHOT} s): {verdict}")
-    fit = timings[4]
+    fit = by_name["afrid fit, one structure"]
     print(f"afrid fit, one structure: {fit.wall:.3f} s (target <= {FIT_TARGET} s): "
           f"{'ok' if fit.wall <= FIT_TARGET else 'SLOW'}")
 

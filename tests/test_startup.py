@@ -89,7 +89,7 @@ def test_scenario_loads_neither_scipy_nor_pandas(models, tmp_path):
                   tmp_path / "s.parquet") == set()
 
 
-def test_validate_loads_no_scipy(models, tmp_path):
-    got = loaded("validate", "--model", models["paper"],
-                 DATA / "validation" / "OP1-air.parquet", "-o", tmp_path / "v.parquet")
-    assert not {m for m in got if m.startswith("scipy")}, got
+def test_validate_loads_neither_scipy_nor_pandas(models, tmp_path):
+    assert loaded("validate", "--model", models["paper"],
+                  DATA / "validation" / "OP1-air.parquet", "-o", tmp_path / "v.parquet",
+                  "--json") == set()

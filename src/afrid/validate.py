@@ -11,28 +11,31 @@ single-path experiments). Metrics compare measured and simulated lambda.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from functools import cached_property
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
-from .bench import small_signal_response
 from .errors import SchemaError
-from .files import Table, read_table, require_columns
+from .files import ArrowTable, Table, arrow_array, read_table, require_columns
 from .fit import Experiment
 from .model import LocalARX, Network
 from .modelfiles import read_network
 from .paths import path_spec
 from .resid import ResidualTest, input_records, model_residuals, residual_test
-from .signals import experiments
+from .signals import experiment_rows_of_keys
 from .simulate import simulate
 from .uncertainty import gain_band
 from .validators import check_sample_time, time_step
 
+if TYPE_CHECKING:  # pandas loads only where a DataFrame is asked for (0.3 s of start-up)
+    import pandas as pd
+
 __all__ = ["local_residual_test", "metrics", "ExperimentResult", "validate_table",
-           "validate_file",
+           "validate_file", "metrics_rows", "metrics_arrow",
            "metrics_frame", "format_metrics", "METRIC_COLUMNS", "RESIDUAL_COLUMNS",
            "STEP_SECONDS", "step_error", "model_comparison"]
 
@@ -59,11 +62,15 @@ def metrics(measured: np.ndarray, simulated: np.ndarray) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class ExperimentResult:
-    """One experiment's validation: its key, the time series and the metrics."""
+    """One experiment's validation: its key, the time series and the metrics.
+
+    ``series`` holds the arrays ``time, lambda, lambda_s, mass_s`` (the simulated mass);
+    :attr:`frame` is the same as a DataFrame.
+    """
 
     op: str
     path: str
-    frame: pd.DataFrame  # time, lambda, lambda_s and the simulated mass
+    series: Mapping[str, np.ndarray]
     metrics: dict[str, Any]
     in_network: bool  # the network has a local model at this operating point
 
@@ -71,8 +78,15 @@ class ExperimentResult:
     def key(self) -> str:
         return f"{self.op}/{self.path}"
 
+    @cached_property
+    def frame(self) -> pd.DataFrame:
+        """:attr:`series` as a DataFrame (pandas is imported here, not by the validation)."""
+        import pandas as pd
 
-def _steady(table: Table, key: str) -> dict[str, float]:
+        return pd.DataFrame(dict(self.series))
+
+
+def _steady(table: Table | ArrowTable, key: str) -> dict[str, float]:
     exps = table.meta.get("experiments") or {}
     if key not in exps:
         have = ", ".join(exps) or "none"
@@ -83,8 +97,9 @@ def _steady(table: Table, key: str) -> dict[str, float]:
     return exps[key]
 
 
-def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
-    """Validate every experiment of a preprocessed table against the network.
+def validate_table(network: Network, table: Table | ArrowTable) -> list[ExperimentResult]:
+    """Validate every experiment of a preprocessed table (a :class:`~afrid.files.Table` or,
+    without pandas, an :class:`~afrid.files.ArrowTable`) against the network.
 
     Raises
     ------
@@ -94,9 +109,13 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
         NaN, non-uniform time, a time step other than the model's.
     """
     require_columns(table, ("time", "ne", "tr", "fp", "lambda"), finite=True)
-    frame = table.frame
+    columns = {c: table.numeric(c) for c in ("time", "ne", "tr", "fp", "lambda")}
+    keys = None
+    if "op" in table.columns and "path" in table.columns:
+        keys = np.char.add(np.char.add(table.strings("op"), "/"), table.strings("path"))
     results = []
-    for key, part in experiments(frame):
+    for key, rows in experiment_rows_of_keys(keys):
+        part = columns if rows is None else {c: v[rows] for c, v in columns.items()}
         if key is None:
             op, path = table.meta.get("op"), table.meta.get("path")
             exps = table.meta.get("experiments") or {}
@@ -111,9 +130,9 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
         op, path = key.split("/")
         where = f"{table.source} ({key})"
         path_spec(path)
-        check_sample_time(time_step(part["time"].to_numpy(), where), network.sample_time, where)
+        check_sample_time(time_step(part["time"], where), network.sample_time, where)
         ss = _steady(table, key)
-        ne, tr, fp = (part[c].to_numpy(dtype=float) for c in ("ne", "tr", "fp"))
+        ne, tr, fp = (part[c] for c in ("ne", "tr", "fp"))
         pnet = network.path(path)
         # the other path is held at the experiment's steady mass, as in the paper
         if path == "air":
@@ -124,14 +143,13 @@ def validate_table(network: Network, table: Table) -> list[ExperimentResult]:
             sim = simulate(_one_path(network, "fuel"), ne, tr, fp, ma_fixed=float(ss["ma_e"]),
                            check=False)
             mass = sim.mf_s
-        lam = part["lambda"].to_numpy(dtype=float)
+        lam = part["lambda"]
         m = metrics(lam, sim.lambda_s)
         # the simulation error against the excited input: an output-error residual test
-        m.update(_residual_verdicts(sim.lambda_s - lam, part[path_spec(path).input].to_numpy(
-            dtype=float) - float(ss[path_spec(path).u_key])))
-        out = pd.DataFrame({"time": part["time"].to_numpy(), "lambda": lam,
-                            "lambda_s": sim.lambda_s, "mass_s": mass})
-        results.append(ExperimentResult(op=op, path=path, frame=out, metrics=m,
+        m.update(_residual_verdicts(sim.lambda_s - lam, part[path_spec(path).input]
+                                    - float(ss[path_spec(path).u_key])))
+        out = {"time": part["time"], "lambda": lam, "lambda_s": sim.lambda_s, "mass_s": mass}
+        results.append(ExperimentResult(op=op, path=path, series=out, metrics=m,
                                         in_network=op in pnet.ops))
     return results
 
@@ -144,7 +162,8 @@ def validate_file(model: str, data: str) -> list[ExperimentResult]:
     imports the task's module once, hands its workers all of it (each worker importing
     pandas and numpy itself took longer than validating the campaign's 18 files).
     """
-    return validate_table(read_network(model), read_table(data, kind="signals", min_rows=1))
+    return validate_table(read_network(model), read_table(data, kind="signals", min_rows=1,
+                                                          arrow=True))
 
 
 def _residual_verdicts(error: np.ndarray, u: np.ndarray) -> dict[str, bool | None]:
@@ -162,11 +181,33 @@ def _one_path(network: Network, path: str) -> Network:
                    fuel=network.fuel if path == "fuel" else None)
 
 
+_METRICS_TABLE = (*METRIC_COLUMNS, *RESIDUAL_COLUMNS, "in_network")
+
+
+def metrics_rows(results: list[ExperimentResult]) -> list[dict[str, Any]]:
+    """The rows of the metrics table, one dict per experiment in the table's column order."""
+    rows = []
+    for r in results:
+        row = {"op": r.op, "path": r.path, **r.metrics, "in_network": r.in_network}
+        rows.append({k: row.get(k) for k in _METRICS_TABLE})
+    return rows
+
+
+def metrics_arrow(rows: list[dict[str, Any]]) -> Any:
+    """:func:`metrics_rows` as the Arrow table of the metrics file (no pandas)."""
+    import pyarrow as pa
+
+    types = {"op": pa.large_string(), "path": pa.large_string(), "n": pa.int64(),
+             **dict.fromkeys(RESIDUAL_COLUMNS, pa.bool_()), "in_network": pa.bool_()}
+    return pa.table({k: arrow_array([r[k] for r in rows], types.get(k, pa.float64()))
+                     for k in _METRICS_TABLE})
+
+
 def metrics_frame(results: list[ExperimentResult]) -> pd.DataFrame:
     """The metrics table (one row per experiment; ``in_network`` marks extrapolated points)."""
-    rows = [{"op": r.op, "path": r.path, **r.metrics, "in_network": r.in_network}
-            for r in results]
-    frame = pd.DataFrame(rows, columns=[*METRIC_COLUMNS, *RESIDUAL_COLUMNS, "in_network"])
+    import pandas as pd
+
+    frame = pd.DataFrame(metrics_rows(results), columns=list(_METRICS_TABLE))
     frame["n"] = frame["n"].astype("int64")
     return frame
 
@@ -175,11 +216,14 @@ def _mark(passed: object) -> str:
     return "-" if passed is None or passed != passed else ("pass" if passed else "FAIL")
 
 
-def format_metrics(frame: pd.DataFrame) -> str:
+def format_metrics(frame: pd.DataFrame | list[dict[str, Any]]) -> str:
+    """The metrics table (:func:`metrics_frame` or :func:`metrics_rows`) as text."""
+    rows = frame if isinstance(frame, list) else frame.to_dict("records")
     head = (f"{'op':<5} {'path':<5} {'n':>6} {'rmse':>9} {'fit%':>7} {'max|e|':>8} {'bias':>9} "
             f"{'white':>5} {'x-corr':>6}")
     lines = [head, "-" * len(head)]
-    for r in frame.itertuples():
+    for row in rows:
+        r = SimpleNamespace(**row)
         note = "" if r.in_network else "  (extrapolated: no local model here)"
         lines.append(f"{r.op:<5} {r.path:<5} {r.n:>6} {r.rmse:>9.5f} {r.fit_percent:>7.2f} "
                      f"{r.max_abs_error:>8.4f} {r.bias:>+9.5f} {_mark(r.resid_white):>5} "
@@ -206,6 +250,10 @@ def model_comparison(models: Sequence[LocalARX], engine: Network | None,
                      published: Sequence[LocalARX]) -> pd.DataFrame:
     """One row per identified model: structure, fit, gains (identified with its 95 % band,
     true, published), the residual tests' verdicts."""
+    import pandas as pd
+
+    from .bench import small_signal_response
+
     pub = {(m.path, m.op): m for m in published}
     rows = []
     for m in models:

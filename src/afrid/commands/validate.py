@@ -48,26 +48,26 @@ def command(model_path, data_paths, output, plot_dir, as_json, series, jobs, sch
     """
     check_outputs({"-o": output, "--series": series, "--json": "-" if as_json else None},
                   inputs=(model_path, *data_paths), plot_dir=plot_dir)
-    import pandas as pd
-
     from ..batch import Task, raise_failures, run_batch
     from ..files import write_table
-    from ..validate import format_metrics, metrics_frame, validate_file
+    from ..validate import format_metrics, metrics_arrow, metrics_rows, validate_file
 
     tasks = [Task(label=path, func=validate_file, kwargs={"model": model_path, "data": path})
              for path in data_paths]
     outcomes = run_batch(tasks, jobs=jobs, scheduler=scheduler, progress=show_outcome)
     raise_failures(outcomes, "validations")
     results = [r for o in outcomes for r in o.value]
-    frame = metrics_frame(results)
-    info(format_metrics(frame))
+    rows = metrics_rows(results)  # no pandas for the metrics (start-up: docs/dependencies.md)
+    info(format_metrics(rows))
     meta = {"model": model_path, "data": list(data_paths)}
-    write_table(frame, output, kind="metrics", meta=meta)
+    write_table(metrics_arrow(rows), output, kind="metrics", meta=meta)
     if series:
+        import pandas as pd
+
         frames = [r.frame.assign(op=r.op, path=r.path) for r in results]
         write_table(pd.concat(frames, ignore_index=True), series, kind="signals", meta=meta)
     if as_json:
-        echo_json({"model": model_path, "experiments": frame.to_dict("records")})
+        echo_json({"model": model_path, "experiments": rows})
     if plot_dir is not None:
         from ..plots import plot_validation, save_figure
 
