@@ -47,18 +47,11 @@ def command(name: str, model_path: str | None, no_simulate: bool, compare_path: 
         raise click.UsageError("--compare overlays a second response in the plot; give --plot "
                                "DIR (and no --no-simulate)")
     check_outputs({"-o": output}, inputs=(model_path, compare_path), plot_dir=plot_dir)
-    import pyarrow as pa
-
-    from ..files import ArrowTable, Table, arrow_array, display_name, write_table
-    from ..scenario import SCENARIOS, scenario, scenario_columns
-    from ..simulate import simulate_table
+    from ..files import display_name, write_table
+    from ..scenario import SCENARIOS
 
     net = _network(model_path)
-    # Arrow, not pandas, between the scenario and the file (start-up: docs/dependencies.md)
-    columns = scenario_columns(name, net.sample_time, max_samples=max_samples)
-    data = pa.table({k: arrow_array(v, pa.float64()) for k, v in columns.items()})
-    if not no_simulate:
-        data = simulate_table(net, ArrowTable(arrow=data, source=name))
+    data = _scenario_table(name, net, max_samples=max_samples, simulate=not no_simulate)
     write_table(data, output, kind="signals",
                 meta={"scenario": name, "description": SCENARIOS[name],
                       "sample_time": net.sample_time, "model": model_path or "paper"})
@@ -66,18 +59,42 @@ def command(name: str, model_path: str | None, no_simulate: bool, compare_path: 
     if plot_dir is not None:
         from ..plots import plot_scenario, save_figure
 
-        frame = data.to_pandas()
+        frame = _columns(data)  # the figure reads columns by name: no pandas
         reference = None
         if compare_path is not None:
             ref_net = _network(None if compare_path == "paper" else compare_path)
-            reference = simulate_table(ref_net, Table(frame=scenario(name, net.sample_time),
-                                                      source=name))
+            reference = _columns(_scenario_table(name, ref_net, sample_time=net.sample_time))
         fig = plot_scenario(frame, title=f"{name}: {SCENARIOS[name]}", reference=reference,
                             labels=(_label(model_path), _label(compare_path))
                             if reference is not None else ("", ""))
         target = plot_target(plot_dir, f"{name}.png")
         save_figure(fig, target)
         info(f"wrote {target}")
+
+
+def _scenario_table(name: str, net, *, max_samples: int | None = None, simulate: bool = True,
+                    sample_time: float | None = None):
+    """The scenario (at ``sample_time``, default the network's) through ``net`` as an Arrow
+    table: Arrow, not pandas, between the scenario and the file (docs/dependencies.md,
+    "Start-up")."""
+    import pyarrow as pa
+
+    from ..files import ArrowTable, arrow_array
+    from ..scenario import scenario_columns
+    from ..simulate import simulate_table
+
+    ts = net.sample_time if sample_time is None else sample_time
+    columns = scenario_columns(name, ts, max_samples=max_samples)
+    data = pa.table({k: arrow_array(v, pa.float64()) for k, v in columns.items()})
+    return simulate_table(net, ArrowTable(arrow=data, source=name)) if simulate else data
+
+
+def _columns(table) -> dict:
+    """An Arrow table's numeric columns as numpy arrays, by name."""
+    from ..files import ArrowTable
+
+    view = ArrowTable(arrow=table)
+    return {c: view.numeric(c) for c in view.columns}
 
 
 def _label(path: str | None) -> str:

@@ -72,7 +72,8 @@ def command(model_path, data_paths, output, plot_dir, as_json, series, jobs, sch
         from ..plots import plot_validation, save_figure
 
         for p in ("air", "fuel"):
-            part = [(r.key, r.frame, r.metrics) for r in results if r.path == p]
+            # the series by name (what the figure reads): no pandas
+            part = [(r.key, r.series, r.metrics) for r in results if r.path == p]
             if part:
                 target = plot_target(plot_dir, f"validation-{p}.png")
                 save_figure(plot_validation(part, f"{p} path: measured and simulated lambda"),
