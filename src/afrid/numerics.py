@@ -124,10 +124,13 @@ def lfiltic(b: Any, a: Any, y: Any, x: Any = None) -> np.ndarray:
     if y.size < n_a:
         y = np.concatenate((y, np.zeros(n_a - y.size)))
     zi = np.zeros(max(m_b, n_a))
+    # np.add.reduce is what scipy's np.sum runs (the same summation, to the bit) without the
+    # wrapper's cost: a structure search calls this once per candidate
+    total = np.add.reduce
     for m in range(m_b):
-        zi[m] = np.sum(b[m + 1 :] * x[: m_b - m], axis=0)
+        zi[m] = total(b[m + 1 :] * x[: m_b - m])
     for m in range(n_a):
-        zi[m] -= np.sum(a[m + 1 :] * y[: n_a - m], axis=0)
+        zi[m] -= total(a[m + 1 :] * y[: n_a - m])
     if a[0] != 1.0:
         if a[0] == 0.0:
             raise ValueError("a[0] must not be zero")
