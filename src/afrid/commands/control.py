@@ -55,8 +55,9 @@ def _bins(text: str | None, option: str):
 @click.option("--gm", "gm_min", type=Number(0.0), default=6.0, show_default=True,
               help="Smallest gain margin of every point's loop [dB].")
 @click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
-              help="Lambda sensor lag [s] if known, kept in the film fit (fitted if not "
-                   "given).")
+              help="Lambda sensor lag [s] if known, kept in the film fit (then with the "
+                   "delay's fraction); without it, a film model's own (identify --fuel-model "
+                   "film), else fitted.")
 @click.option("--limit", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
               default=0.25, show_default=True,
               help="Largest closed-loop trim either way (fraction of the fuel).")

@@ -20,6 +20,7 @@ from ._common import (
 _EXAMPLES = examples(
     "afrid inspect --model out/network.parquet --plot figs",
     "afrid model paper | afrid inspect --model - --json > paper.json",
+    "afrid model paper | afrid inspect --model - --sensor-tau 0.1",
 )
 
 
@@ -32,8 +33,13 @@ _EXAMPLES = examples(
 @click.option("--level", type=Number(0.0, min_open=True, maximum=1.0, max_open=True),
               default=0.95, show_default=True,
               help="Confidence level of the gain, time-constant and step-response bands.")
+@click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
+              help="Lambda sensor lag [s] kept in the fuel models' film fit (then with the "
+                   "delay's fraction); without it, a film model's own (identify --fuel-model "
+                   "film), else fitted.")
 @handle_errors
-def command(model_path: str, as_json: bool, plot_dir: str | None, level: float) -> None:
+def command(model_path: str, as_json: bool, plot_dir: str | None, level: float,
+            sensor_tau: float | None) -> None:
     """Per local model: path, op, ny, nu, d, static gain, poles, largest pole modulus,
     dominant time constant [s] and stability; for fitted models the --level confidence bands
     of the gain and the time constant (delta method, docs/identification.md). The table goes
@@ -44,7 +50,8 @@ def command(model_path: str, as_json: bool, plot_dir: str | None, level: float) 
     from ..modelfiles import read_network
 
     net = read_network(model_path)
-    summary = summary_rows(net, level=level)  # no pandas: start-up (docs/dependencies.md)
+    # no pandas: start-up (docs/dependencies.md)
+    summary = summary_rows(net, level=level, sensor_tau=sensor_tau)
     info(format_summary(summary))
     if as_json:
         echo_json({"file": model_path, "sample_time": net.sample_time, "delta": net.delta,

@@ -413,7 +413,9 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
     pm_min, gm_min_db
         The margins every point's loop must keep [deg], [dB].
     sensor_tau
-        The lambda sensor's lag [s] if known (fixed in the film fit); ``None`` fits it.
+        The lambda sensor's lag [s] if known (fixed in the film fit); ``None``: a film
+        model's own (``film_sensor_tau_s``, ``afrid identify --fuel-model film``), else
+        fitted.
     limit, lambda_target
         The trim limit (fraction) and the lambda the loop holds.
     transient_tps, transient_hold_s
@@ -436,7 +438,9 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
     fuel = network.path("fuel")
     points = []
     for m in fuel.models:
-        fit = fit_film(m, sensor_tau=sensor_tau)
+        own = m.quality.get("film_sensor_tau_s")  # a film model keeps the lag it was fitted with
+        fit = fit_film(m, sensor_tau=sensor_tau if sensor_tau is not None or own is None
+                       else float(own))
         pi, i_only = design_pi(loop_plant(m, fit.film), pm_min=pm_min, gm_min_db=gm_min_db,
                                lambda_e=lambda_target)
         points.append(_point(m, fit, pi, i_only))

@@ -201,7 +201,8 @@ def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
         f = joint.film
         q.update({"film_x": f["x"], "film_x_std": f["x_std"], "film_tau_s": f["tau"],
                   "film_tau_std_s": f["tau_std"],
-                  "film_delay_s": (f["delay"] + f["frac"]) * sample_time})
+                  "film_delay_s": (f["delay"] + f["frac"]) * sample_time,
+                  "film_sensor_tau_s": f["sensor_tau"]})
     return LocalARX(a=a, b=sign * scale * b, d=joint.structure.d_air if path == "air"
                     else joint.structure.d_fuel, u_e=u_e,
                     y_e=steady["ma_e"] if path == "air" else steady["mf_e"],
