@@ -10,8 +10,11 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension("afrid._ckernel", ["src/afrid/_ckernel.c"], optional=True,
-                  # no trapping math: lets the clamps vectorise (results unchanged)
-                  extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math", "-Wall"]),
+                  # no trapping math: lets the clamps vectorise (results unchanged); FMA
+                  # contraction as in the numba twin; pthreads for network_recursion
+                  extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math",
+                                      "-ffp-contract=fast", "-pthread", "-Wall"],
+                  extra_link_args=["-pthread"]),
         # scipy.signal.lfilter's arithmetic to the bit: no fused multiply-adds
         Extension("afrid._clinear", ["src/afrid/_clinear.c"], optional=True,
                   extra_compile_args=["-O2", "-std=c11", "-ffp-contract=off", "-Wall"]),

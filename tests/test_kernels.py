@@ -49,7 +49,7 @@ def test_compiled_kernels_equal_the_numpy_path(net, name, kernel):
         trd = np.ascontiguousarray(simulate.delayed(tr, net.delta))
         kernel(np.ascontiguousarray(ne), trd, np.ascontiguousarray(u),
                *simulate._validity_arrays(pnet), theta, pnet.stacked()[0].shape[1], y)
-        # the same arithmetic up to the order of sums and the exponential (2 ulp)
+        # the same arithmetic up to the order of sums and the exponential (1 ulp)
         np.testing.assert_allclose(y, reference, rtol=1e-12, err_msg=name)
 
 
@@ -60,7 +60,31 @@ def test_simulate_uses_the_compiled_kernel_for_long_records():
     np.testing.assert_allclose(sim.ma_s, _numpy_path(net.air, tr, ne, tr, net.delta), rtol=1e-12)
 
 
-def test_the_kernel_exponential_is_within_two_ulp():
+@pytest.mark.parametrize("net", [published_network(), bench_engine()], ids=["paper", "bench"])
+def test_both_paths_on_two_threads_equal_one_path_at_a_time(net):
+    # network_recursion shares the air path's blend between two threads: bit for bit the
+    # same as path_recursion, run after run (no dependence on which thread did a segment)
+    _ckernel = pytest.importorskip("afrid._ckernel")
+    n = 3 * simulate._PARALLEL_MIN + 777
+    ne, tr, fp = _inputs(n, seed=11)
+    alone = [simulate.simulate_path(p, u, ne, tr, net.delta)
+             for p, u in ((net.air, tr), (net.fuel, fp))]
+    for _ in range(3):
+        sim = simulate.simulate(net, ne, tr, fp)
+        np.testing.assert_array_equal(sim.ma_s, alone[0])
+        np.testing.assert_array_equal(sim.mf_s, alone[1])
+    assert simulate._network_kernel() is _ckernel.network_recursion
+
+
+def test_the_kernel_exponential_is_within_one_ulp():
     x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
     got = _kernels.exp_nonpositive(x)
-    np.testing.assert_allclose(got, np.exp(x), rtol=5e-16, atol=0)
+    np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
+
+
+def test_the_c_exponential_equals_the_numba_one():
+    _ckernel = pytest.importorskip("afrid._ckernel")
+    x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
+    got = np.empty_like(x)
+    _ckernel.exp_nonpositive(x, got)
+    np.testing.assert_array_equal(got, _kernels.exp_nonpositive(x))  # the same arithmetic

@@ -1,151 +1,362 @@
-/* The network simulation kernel of afrid.simulate in C: one path over a whole record.
+/* The network simulation kernel of afrid.simulate in C: one path over a whole record, or both
+ * paths of a network on two threads.
  *
  * The arithmetic of afrid/_kernels.py::path_recursion (numba), which is the fallback when
  * this extension is not built; see that function and docs/dependencies.md. A compiled
  * extension loads in about a millisecond, where numba's first call costs 0.5-1 s a process
  * (its import, its type registries and scipy.linalg, which it imports to look for BLAS).
  *
+ * A path runs in two stages. produce(): for a run of samples, the log-validities, their
+ * exponentials, the blend of every parameter and the total weight, then everything of the
+ * recursion that does not depend on the outputs (c + b . u_past, the a's, 1 / total weight):
+ * independent from sample to sample, so it vectorises and can run on any thread. consume():
+ * the serial recursion over those rows. path_recursion() alternates them block by block on
+ * one thread; network_recursion() runs the fuel path and a share of the air path's produce()
+ * on a second thread (segments claimed under a mutex, a ring of WINDOW segments), so the two
+ * paths' work divides over two cores. Every sample's arithmetic is the same whichever thread
+ * computes it, so the result does not depend on thread timing.
+ *
  * Arrays arrive through the buffer protocol (C-contiguous float64), so no numpy headers are
- * needed to build. The loops are written to vectorise; the hot function is compiled twice,
+ * needed to build. The loops are written to vectorise; the hot functions are compiled twice,
  * for AVX2 + FMA and for the baseline, and chosen once at import by the CPU's features.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <string.h>
 
-#define BLOCK 256
+#define BLOCK 256   /* samples of one produce() pass: weights and parameters stay in L1 */
+#define SEG 2048    /* samples of one segment of network_recursion's ring */
+#define WINDOW 8    /* segments of the ring */
 
-static const double LOG2E = 1.4426950408889634;
-static const double LN2_HI = 6.93147180369123816490e-01;
-static const double LN2_LO = 1.90821492927058770002e-10;
+static const double INV_LN2_64 = 92.33248261689366; /* 64 / ln 2 */
+static const double LN2_64_HI = 6.93147180369123816490e-01 / 64.0;
+static const double LN2_64_LO = 1.90821492927058770002e-10 / 64.0;
 static const double SHIFT = 6755399441055744.0; /* 1.5 * 2**52 */
 static const double FLOOR_X = -700.0;
 
-/* exp(x) for x <= 0: 2**k exp(r), k = round(x / ln 2) by the 1.5 * 2**52 shift, exp(r) by
- * its Taylor series to r**13 / 13! in Estrin's scheme (within 2 ulp of libm on [-700, 0]). */
+/* 2**(j / 64), j = 0..63, correctly rounded */
+static const double EXP2_64[64] = {
+    0x1.0000000000000p+0, 0x1.02c9a3e778061p+0, 0x1.059b0d3158574p+0, 0x1.0874518759bc8p+0,
+    0x1.0b5586cf9890fp+0, 0x1.0e3ec32d3d1a2p+0, 0x1.11301d0125b51p+0, 0x1.1429aaea92de0p+0,
+    0x1.172b83c7d517bp+0, 0x1.1a35beb6fcb75p+0, 0x1.1d4873168b9aap+0, 0x1.2063b88628cd6p+0,
+    0x1.2387a6e756238p+0, 0x1.26b4565e27cddp+0, 0x1.29e9df51fdee1p+0, 0x1.2d285a6e4030bp+0,
+    0x1.306fe0a31b715p+0, 0x1.33c08b26416ffp+0, 0x1.371a7373aa9cbp+0, 0x1.3a7db34e59ff7p+0,
+    0x1.3dea64c123422p+0, 0x1.4160a21f72e2ap+0, 0x1.44e086061892dp+0, 0x1.486a2b5c13cd0p+0,
+    0x1.4bfdad5362a27p+0, 0x1.4f9b2769d2ca7p+0, 0x1.5342b569d4f82p+0, 0x1.56f4736b527dap+0,
+    0x1.5ab07dd485429p+0, 0x1.5e76f15ad2148p+0, 0x1.6247eb03a5585p+0, 0x1.6623882552225p+0,
+    0x1.6a09e667f3bcdp+0, 0x1.6dfb23c651a2fp+0, 0x1.71f75e8ec5f74p+0, 0x1.75feb564267c9p+0,
+    0x1.7a11473eb0187p+0, 0x1.7e2f336cf4e62p+0, 0x1.82589994cce13p+0, 0x1.868d99b4492edp+0,
+    0x1.8ace5422aa0dbp+0, 0x1.8f1ae99157736p+0, 0x1.93737b0cdc5e5p+0, 0x1.97d829fde4e50p+0,
+    0x1.9c49182a3f090p+0, 0x1.a0c667b5de565p+0, 0x1.a5503b23e255dp+0, 0x1.a9e6b5579fdbfp+0,
+    0x1.ae89f995ad3adp+0, 0x1.b33a2b84f15fbp+0, 0x1.b7f76f2fb5e47p+0, 0x1.bcc1e904bc1d2p+0,
+    0x1.c199bdd85529cp+0, 0x1.c67f12e57d14bp+0, 0x1.cb720dcef9069p+0, 0x1.d072d4a07897cp+0,
+    0x1.d5818dcfba487p+0, 0x1.da9e603db3285p+0, 0x1.dfc97337b9b5fp+0, 0x1.e502ee78b3ff6p+0,
+    0x1.ea4afa2a490dap+0, 0x1.efa1bee615a27p+0, 0x1.f50765b6e4540p+0, 0x1.fa7c1819e90d8p+0,
+};
+
+/* exp(x) for -700 <= x <= 0: 2**(k / 64) exp(r), k = round(64 x / ln 2) by the 1.5 * 2**52 shift,
+ * |r| <= ln 2 / 128; 2**(k / 64) = 2**(k >> 6) EXP2_64[k & 63], exp(r) - 1 by its Taylor
+ * series to r**6 / 6! (truncation below 3e-20) in Estrin's scheme (within 1 ulp of libm on
+ * [-700, 0]; tests/test_kernels.py). */
 static inline __attribute__((always_inline)) void
-exp_block(const double *restrict x, double *restrict out, double *restrict scale,
-          Py_ssize_t m)
+exp_block(const double *restrict x, double *restrict out, Py_ssize_t m)
 {
-    int64_t shift_bits;
+    uint64_t shift_bits;
     memcpy(&shift_bits, &SHIFT, sizeof shift_bits);
     for (Py_ssize_t i = 0; i < m; i++) {
-        double v = x[i] > FLOOR_X ? x[i] : FLOOR_X;
-        double t = v * LOG2E + SHIFT;
+        const double v = x[i];
+        double t = v * INV_LN2_64 + SHIFT;
         double k = t - SHIFT;
-        double r = (v - k * LN2_HI) - k * LN2_LO;
+        double r = (v - k * LN2_64_HI) - k * LN2_64_LO;
         double r2 = r * r;
-        double r4 = r2 * r2;
-        double s0 = (1.0 + r) + (0.5 + r * (1.0 / 6.0)) * r2;
-        double s1 = (1.0 / 24.0 + r * (1.0 / 120.0)) + (1.0 / 720.0 + r * (1.0 / 5040.0)) * r2;
-        double s2 = (1.0 / 40320.0 + r * (1.0 / 362880.0))
-                    + (1.0 / 3628800.0 + r * (1.0 / 39916800.0)) * r2;
-        double s3 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
-        out[i] = (s0 + s1 * r4) + (s2 + s3 * r4) * (r4 * r4);
-        scale[i] = t;
+        double q0 = 0.5 + r * (1.0 / 6.0);
+        double q1 = (1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0);
+        double p = r + r2 * (q0 + r2 * q1);
+        /* t's low bits hold k: k & 63 indexes the table, (k + 1023 * 64) >> 6 = (k >> 6) +
+         * 1023 (positive for x >= -700) is the biased exponent of 2**(k >> 6) */
+        uint64_t b;
+        memcpy(&b, &t, sizeof b);
+        b = b - shift_bits + 1023 * 64;
+        const double tj = EXP2_64[b & 63];
+        uint64_t e = (b >> 6) << 52;
+        double s;
+        memcpy(&s, &e, sizeof s);
+        out[i] = (tj + tj * p) * s;
     }
-    for (Py_ssize_t i = 0; i < m; i++) {
-        int64_t b;
-        memcpy(&b, &scale[i], sizeof b);
-        b = (b - shift_bits + 1023) << 52;
-        memcpy(&scale[i], &b, sizeof b);
-    }
-    for (Py_ssize_t i = 0; i < m; i++)
-        out[i] *= scale[i];
 }
 
 typedef struct {
     const double *ne, *trd, *u, *cn, *isn, *ct, *isa, *isb, *theta;
     double *y;
-    Py_ssize_t n, nm, npar, ny;
-    double *lw, *w, *P, *top, *scale; /* scratch */
-} Job;
+    Py_ssize_t n, nm, npar, ny, nb;
+    double y0; /* the steady state at the first sample, set by the produce() of sample 0 */
+} Path;
 
-static inline __attribute__((always_inline)) void
-run_job(const Job *job)
+typedef struct {
+    double *lw, *w, *P, *top; /* BLOCK * (nm, nm, npar, 1) */
+} Scratch;
+
+static double *
+scratch_new(Scratch *s, const Path *p)
 {
-    const Py_ssize_t n = job->n, nm = job->nm, npar = job->npar, ny = job->ny;
-    const Py_ssize_t nb = npar - 2 - ny;
-    const double *ne = job->ne, *trd = job->trd, *u = job->u, *theta = job->theta;
-    double *restrict y = job->y;
-    double *restrict lw = job->lw, *restrict w = job->w, *restrict P = job->P;
-    double *restrict top = job->top;
-    const double u0 = u[0];
-    double y0 = 0.0;
-    for (Py_ssize_t k0 = 0; k0 < n; k0 += BLOCK) {
-        const Py_ssize_t m = n - k0 < BLOCK ? n - k0 : BLOCK;
-        for (Py_ssize_t h = 0; h < nm; h++) {
-            const double c_ne = job->cn[h], s_ne = job->isn[h], c_tr = job->ct[h];
-            const double s_up = job->isa[h], s_dn = job->isb[h];
-            double *restrict row = lw + h * BLOCK;
-            for (Py_ssize_t r = 0; r < m; r++) {
-                double dt = trd[k0 + r] - c_tr;
-                double x = (ne[k0 + r] - c_ne) * s_ne;
-                double up = (dt > 0.0 ? dt : 0.0) * s_up;
-                double dn = (dt < 0.0 ? dt : 0.0) * s_dn;
-                row[r] = -(x * x + up * up + dn * dn);
-            }
-        }
-        for (Py_ssize_t r = 0; r < m; r++)
-            top[r] = lw[r];
-        for (Py_ssize_t h = 1; h < nm; h++)
-            for (Py_ssize_t r = 0; r < m; r++)
-                top[r] = top[r] > lw[h * BLOCK + r] ? top[r] : lw[h * BLOCK + r];
-        for (Py_ssize_t h = 0; h < nm; h++) {
-            for (Py_ssize_t r = 0; r < m; r++)
-                lw[h * BLOCK + r] -= top[r];
-            exp_block(lw + h * BLOCK, w + h * BLOCK, job->scale, m);
-        }
-        /* P[j] = sum_h theta[h, j] w[h], three models a pass */
-        for (Py_ssize_t j = 0; j < npar; j++) {
-            double *restrict Pj = P + j * BLOCK;
-            for (Py_ssize_t r = 0; r < m; r++)
-                Pj[r] = 0.0;
-            Py_ssize_t h = 0;
-            for (; h + 3 <= nm; h += 3) {
-                const double t0 = theta[h * npar + j], t1 = theta[(h + 1) * npar + j];
-                const double t2 = theta[(h + 2) * npar + j];
-                const double *w0 = w + h * BLOCK, *w1 = w0 + BLOCK, *w2 = w1 + BLOCK;
-                for (Py_ssize_t r = 0; r < m; r++)
-                    Pj[r] += t0 * w0[r] + t1 * w1[r] + t2 * w2[r];
-            }
-            for (; h < nm; h++) {
-                const double t0 = theta[h * npar + j];
-                const double *w0 = w + h * BLOCK;
-                for (Py_ssize_t r = 0; r < m; r++)
-                    Pj[r] += t0 * w0[r];
-            }
-        }
-        if (k0 == 0) {
-            const double total = P[(npar - 1) * BLOCK];
-            double sa = 0.0, sb = 0.0;
-            for (Py_ssize_t i = 0; i < ny; i++)
-                sa += P[(1 + i) * BLOCK] / total;
-            for (Py_ssize_t i = 0; i < nb; i++)
-                sb += P[(1 + ny + i) * BLOCK] / total;
-            y0 = (sb * u0 + P[0] / total) / (1.0 + sa);
-        }
+    double *mem = PyMem_RawMalloc(sizeof(double) * BLOCK * (2 * p->nm + p->npar + 1));
+    if (mem != NULL) {
+        s->lw = mem;
+        s->w = s->lw + BLOCK * p->nm;
+        s->P = s->w + BLOCK * p->nm;
+        s->top = s->P + BLOCK * p->npar;
+    }
+    return mem;
+}
+
+/* Rows of samples k0 .. k0 + m - 1 (m <= BLOCK) into out (row stride `stride`): out[0] =
+ * c + sum_i b_i u(k - 1 - i), out[1 + i] = a_(i+1), out[1 + ny] = 1 / total weight. */
+static inline __attribute__((always_inline)) void
+produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *restrict out,
+              Py_ssize_t stride)
+{
+    const Py_ssize_t nm = p->nm, npar = p->npar, ny = p->ny, nb = p->nb;
+    const double *ne = p->ne, *trd = p->trd, *u = p->u, *theta = p->theta;
+    double *restrict lw = s->lw, *restrict w = s->w, *restrict P = s->P;
+    double *restrict top = s->top;
+    for (Py_ssize_t h = 0; h < nm; h++) {
+        const double c_ne = p->cn[h], s_ne = p->isn[h], c_tr = p->ct[h];
+        const double s_up = p->isa[h], s_dn = p->isb[h];
+        double *restrict row = lw + h * BLOCK;
         for (Py_ssize_t r = 0; r < m; r++) {
-            const Py_ssize_t k = k0 + r;
-            const double inv = 1.0 / P[(npar - 1) * BLOCK + r];
-            double acc = P[r];
-            for (Py_ssize_t i = 0; i < nb; i++) {
-                const Py_ssize_t j = k - 1 - i;
-                acc += P[(1 + ny + i) * BLOCK + r] * (j >= 0 ? u[j] : u0);
-            }
-            for (Py_ssize_t i = ny - 1; i > 0; i--) {
-                const Py_ssize_t j = k - 1 - i;
-                acc -= P[(1 + i) * BLOCK + r] * (j >= 0 ? y[j] : y0);
-            }
-            y[k] = (acc - P[BLOCK + r] * (k >= 1 ? y[k - 1] : y0)) * inv;
+            double dt = trd[k0 + r] - c_tr;
+            double x = (ne[k0 + r] - c_ne) * s_ne;
+            double up = (dt > 0.0 ? dt : 0.0) * s_up;
+            double dn = (dt < 0.0 ? dt : 0.0) * s_dn;
+            row[r] = -(x * x + up * up + dn * dn);
         }
+    }
+    for (Py_ssize_t r = 0; r < m; r++)
+        top[r] = lw[r];
+    for (Py_ssize_t h = 1; h < nm; h++)
+        for (Py_ssize_t r = 0; r < m; r++)
+            top[r] = top[r] > lw[h * BLOCK + r] ? top[r] : lw[h * BLOCK + r];
+    for (Py_ssize_t h = 0; h < nm; h++) {
+        for (Py_ssize_t r = 0; r < m; r++) {
+            const double v = lw[h * BLOCK + r] - top[r];
+            lw[h * BLOCK + r] = v > FLOOR_X ? v : FLOOR_X;
+        }
+        exp_block(lw + h * BLOCK, w + h * BLOCK, m);
+    }
+    /* P[j] = sum_h theta[h, j] w[h], three models a pass */
+    for (Py_ssize_t j = 0; j < npar; j++) {
+        double *restrict Pj = P + j * BLOCK;
+        for (Py_ssize_t r = 0; r < m; r++)
+            Pj[r] = 0.0;
+        Py_ssize_t h = 0;
+        for (; h + 3 <= nm; h += 3) {
+            const double t0 = theta[h * npar + j], t1 = theta[(h + 1) * npar + j];
+            const double t2 = theta[(h + 2) * npar + j];
+            const double *w0 = w + h * BLOCK, *w1 = w0 + BLOCK, *w2 = w1 + BLOCK;
+            for (Py_ssize_t r = 0; r < m; r++)
+                Pj[r] += t0 * w0[r] + t1 * w1[r] + t2 * w2[r];
+        }
+        for (; h < nm; h++) {
+            const double t0 = theta[h * npar + j];
+            const double *w0 = w + h * BLOCK;
+            for (Py_ssize_t r = 0; r < m; r++)
+                Pj[r] += t0 * w0[r];
+        }
+    }
+    const double *total = P + (npar - 1) * BLOCK;
+    if (k0 == 0) {
+        double sa = 0.0, sb = 0.0;
+        for (Py_ssize_t i = 0; i < ny; i++)
+            sa += P[(1 + i) * BLOCK] / total[0];
+        for (Py_ssize_t i = 0; i < nb; i++)
+            sb += P[(1 + ny + i) * BLOCK] / total[0];
+        p->y0 = (sb * u[0] + P[0] / total[0]) / (1.0 + sa);
+    }
+    double *restrict acc = out;
+    for (Py_ssize_t r = 0; r < m; r++)
+        acc[r] = P[r];
+    for (Py_ssize_t i = 0; i < nb; i++) {
+        const double *Pb = P + (1 + ny + i) * BLOCK;
+        if (k0 >= 1 + i) {
+            const double *up = u + k0 - 1 - i;
+            for (Py_ssize_t r = 0; r < m; r++)
+                acc[r] += Pb[r] * up[r];
+        } else {
+            for (Py_ssize_t r = 0; r < m; r++) {
+                const Py_ssize_t j = k0 + r - 1 - i;
+                acc[r] += Pb[r] * (j >= 0 ? u[j] : u[0]);
+            }
+        }
+    }
+    for (Py_ssize_t i = 0; i < ny; i++)
+        memcpy(out + (1 + i) * stride, P + (1 + i) * BLOCK, sizeof(double) * m);
+    double *restrict inv = out + (1 + ny) * stride;
+    for (Py_ssize_t r = 0; r < m; r++)
+        inv[r] = 1.0 / total[r];
+}
+
+/* produce_block over k0 .. k0 + m - 1 (any m), row stride `stride` >= m */
+static inline __attribute__((always_inline)) void
+produce_run(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *out,
+            Py_ssize_t stride)
+{
+    for (Py_ssize_t b = 0; b < m; b += BLOCK)
+        produce_block(p, s, k0 + b, m - b < BLOCK ? m - b : BLOCK, out + b, stride);
+}
+
+/* The recursion over samples k0 .. k0 + m - 1 from produce()'s rows: everything that does
+ * not depend on y(k - 1) first, so one multiply-add and one multiplication stand between two
+ * outputs. Outputs before k = 0 are y0. */
+static inline __attribute__((always_inline)) void
+consume(const Path *p, Py_ssize_t k0, Py_ssize_t m, const double *restrict in,
+        Py_ssize_t stride)
+{
+    const Py_ssize_t ny = p->ny;
+    double *restrict y = p->y;
+    const double y0 = p->y0;
+    const double *a1 = in + stride, *inv = in + (1 + ny) * stride;
+    Py_ssize_t r = 0;
+    for (; r < m && k0 + r < ny; r++) {
+        const Py_ssize_t k = k0 + r;
+        double acc = in[r];
+        for (Py_ssize_t i = ny - 1; i > 0; i--) {
+            const Py_ssize_t j = k - 1 - i;
+            acc -= in[(1 + i) * stride + r] * (j >= 0 ? y[j] : y0);
+        }
+        y[k] = (acc - a1[r] * (k >= 1 ? y[k - 1] : y0)) * inv[r];
+    }
+    for (; r < m; r++) {
+        const Py_ssize_t k = k0 + r;
+        double acc = in[r];
+        for (Py_ssize_t i = ny - 1; i > 0; i--)
+            acc -= in[(1 + i) * stride + r] * y[k - 1 - i];
+        y[k] = (acc - a1[r] * y[k - 1]) * inv[r];
     }
 }
 
-__attribute__((target("avx2,fma"))) static void run_avx2(const Job *job) { run_job(job); }
-static void run_base(const Job *job) { run_job(job); }
-static void (*run)(const Job *) = run_base;
+static inline __attribute__((always_inline)) void
+run_path(Path *p, const Scratch *s, double *rows)
+{
+    for (Py_ssize_t k0 = 0; k0 < p->n; k0 += BLOCK) {
+        const Py_ssize_t m = p->n - k0 < BLOCK ? p->n - k0 : BLOCK;
+        produce_block(p, s, k0, m, rows, BLOCK);
+        consume(p, k0, m, rows, BLOCK);
+    }
+}
+
+/* network_recursion: the air path's segments, produced by either thread, consumed in order
+ * by the calling thread; slot i % WINDOW holds segment i while it is in flight. */
+typedef struct {
+    Path *air, *fuel;
+    Scratch *helper_scratch, *helper_fuel_scratch;
+    double *ring, *fuel_rows;
+    Py_ssize_t nseg, slot; /* slot: doubles of one segment's rows */
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    Py_ssize_t next_claim, consumed;
+    Py_ssize_t ready[WINDOW]; /* the segment in slot s is ready when ready[s] == its index */
+} Shared;
+
+typedef void (*produce_fn)(Path *, const Scratch *, Py_ssize_t, Py_ssize_t, double *,
+                           Py_ssize_t);
+
+static int
+claim(Shared *sh) /* under the mutex: the next segment to produce, or -1 if none may start */
+{
+    if (sh->next_claim < sh->nseg && sh->next_claim < sh->consumed + WINDOW)
+        return (int)(sh->next_claim++);
+    return -1;
+}
+
+static void
+produce_segment(Shared *sh, const Scratch *s, Py_ssize_t i, produce_fn fn)
+{
+    const Py_ssize_t k0 = i * SEG;
+    const Py_ssize_t m = sh->air->n - k0 < SEG ? sh->air->n - k0 : SEG;
+    fn(sh->air, s, k0, m, sh->ring + (i % WINDOW) * sh->slot, SEG);
+    pthread_mutex_lock(&sh->mu);
+    sh->ready[i % WINDOW] = i;
+    pthread_cond_broadcast(&sh->cv);
+    pthread_mutex_unlock(&sh->mu);
+}
+
+typedef struct {
+    Shared *sh;
+    produce_fn produce;
+    void (*fuel)(Path *, const Scratch *, double *);
+} Helper;
+
+static void *
+helper_main(void *arg)
+{
+    Helper *hp = arg;
+    Shared *sh = hp->sh;
+    hp->fuel(sh->fuel, sh->helper_fuel_scratch, sh->fuel_rows);
+    pthread_mutex_lock(&sh->mu);
+    while (sh->next_claim < sh->nseg) {
+        int i = claim(sh);
+        if (i < 0) {
+            pthread_cond_wait(&sh->cv, &sh->mu);
+            continue;
+        }
+        pthread_mutex_unlock(&sh->mu);
+        produce_segment(sh, sh->helper_scratch, i, hp->produce);
+        pthread_mutex_lock(&sh->mu);
+    }
+    pthread_mutex_unlock(&sh->mu);
+    return NULL;
+}
+
+static void
+air_main(Shared *sh, const Scratch *s, produce_fn fn)
+{
+    for (Py_ssize_t i = 0; i < sh->nseg; i++) {
+        pthread_mutex_lock(&sh->mu);
+        while (sh->ready[i % WINDOW] != i) {
+            int c = claim(sh);
+            if (c < 0) {
+                pthread_cond_wait(&sh->cv, &sh->mu);
+                continue;
+            }
+            pthread_mutex_unlock(&sh->mu);
+            produce_segment(sh, s, c, fn);
+            pthread_mutex_lock(&sh->mu);
+        }
+        pthread_mutex_unlock(&sh->mu);
+        const Py_ssize_t k0 = i * SEG;
+        consume(sh->air, k0, sh->air->n - k0 < SEG ? sh->air->n - k0 : SEG,
+                sh->ring + (i % WINDOW) * sh->slot, SEG);
+        pthread_mutex_lock(&sh->mu);
+        sh->consumed = i + 1;
+        pthread_cond_broadcast(&sh->cv);
+        pthread_mutex_unlock(&sh->mu);
+    }
+}
+
+#define VARIANT(name, attr)                                                                 \
+    attr static void name##_path(Path *p, const Scratch *s, double *rows)                  \
+    {                                                                                       \
+        run_path(p, s, rows);                                                               \
+    }                                                                                       \
+    attr static void name##_produce(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, \
+                                    double *out, Py_ssize_t stride)                         \
+    {                                                                                       \
+        produce_run(p, s, k0, m, out, stride);                                              \
+    }                                                                                       \
+    attr static void name##_exp(const double *x, double *out, Py_ssize_t m)                 \
+    {                                                                                       \
+        exp_block(x, out, m);                                                               \
+    }                                                                                       \
+    attr static void name##_air(Shared *sh, const Scratch *s)                               \
+    {                                                                                       \
+        air_main(sh, s, name##_produce);                                                    \
+    }
+VARIANT(avx2, __attribute__((target("avx2,fma"))))
+VARIANT(base, )
+
+static int use_avx2 = 0;
 
 static int
 get(PyObject *obj, Py_buffer *view, int writable, const char *name)
@@ -161,53 +372,67 @@ get(PyObject *obj, Py_buffer *view, int writable, const char *name)
     return 0;
 }
 
-static PyObject *
-path_recursion(PyObject *self, PyObject *args)
+/* One path's arguments (ne, trd, u, cn, isn, ct, isa, isb, theta, ny, y) into p; b holds the
+ * buffers, *got how many were taken (release them whatever the result). */
+static int
+parse_path(PyObject *args, Path *p, Py_buffer b[10], int *got)
 {
     static const char *names[] = {"ne", "trd", "u", "cn", "isn", "ct", "isa", "isb", "theta",
                                   "y"};
     PyObject *obj[10];
     Py_ssize_t ny;
+    *got = 0;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOnO", &obj[0], &obj[1], &obj[2], &obj[3], &obj[4],
+                          &obj[5], &obj[6], &obj[7], &obj[8], &ny, &obj[9]))
+        return -1;
+    for (; *got < 10; (*got)++)
+        if (get(obj[*got], &b[*got], *got == 9, names[*got]) < 0)
+            return -1;
+    memset(p, 0, sizeof *p);
+    p->n = b[2].len / 8;
+    p->nm = b[3].len / 8;
+    p->npar = p->nm ? b[8].len / 8 / p->nm : 0;
+    p->ny = ny;
+    p->nb = p->npar - 2 - ny;
+    for (int i = 4; i < 8; i++)
+        if (b[i].len / 8 != p->nm)
+            p->nm = -1;
+    if (b[0].len / 8 != p->n || b[1].len / 8 != p->n || b[9].len / 8 != p->n || p->nm < 1 ||
+        b[8].len / 8 != p->nm * p->npar || p->npar < ny + 2 || ny < 1) {
+        PyErr_SetString(PyExc_ValueError, "path_recursion: inconsistent array sizes");
+        return -1;
+    }
+    p->ne = b[0].buf; p->trd = b[1].buf; p->u = b[2].buf; p->cn = b[3].buf;
+    p->isn = b[4].buf; p->ct = b[5].buf; p->isa = b[6].buf; p->isb = b[7].buf;
+    p->theta = b[8].buf; p->y = b[9].buf;
+    return 0;
+}
+
+static PyObject *
+path_recursion(PyObject *self, PyObject *args)
+{
+    Path p;
     Py_buffer b[10];
     int got = 0;
     PyObject *result = NULL;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOnO", &obj[0], &obj[1], &obj[2], &obj[3], &obj[4],
-                          &obj[5], &obj[6], &obj[7], &obj[8], &ny, &obj[9]))
-        return NULL;
-    for (; got < 10; got++)
-        if (get(obj[got], &b[got], got == 9, names[got]) < 0)
+    if (parse_path(args, &p, b, &got) < 0)
+        goto done;
+    if (p.n > 0) {
+        Scratch s;
+        double *mem = scratch_new(&s, &p);
+        double *rows = PyMem_RawMalloc(sizeof(double) * BLOCK * (p.ny + 2));
+        if (mem == NULL || rows == NULL) {
+            PyMem_RawFree(mem);
+            PyMem_RawFree(rows);
+            PyErr_NoMemory();
             goto done;
-    Job job = {0};
-    job.n = b[2].len / 8;
-    job.nm = b[3].len / 8;
-    job.npar = job.nm ? b[8].len / 8 / job.nm : 0;
-    job.ny = ny;
-    if (b[0].len / 8 != job.n || b[1].len / 8 != job.n || b[9].len / 8 != job.n ||
-        job.npar < ny + 2 || ny < 1) {
-        PyErr_SetString(PyExc_ValueError, "path_recursion: inconsistent array sizes");
-        goto done;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        (use_avx2 ? avx2_path : base_path)(&p, &s, rows);
+        Py_END_ALLOW_THREADS
+        PyMem_RawFree(mem);
+        PyMem_RawFree(rows);
     }
-    if (job.n == 0) {
-        result = Py_NewRef(Py_None);
-        goto done;
-    }
-    double *scratch = PyMem_RawMalloc(sizeof(double) * BLOCK * (2 * job.nm + job.npar + 2));
-    if (scratch == NULL) {
-        PyErr_NoMemory();
-        goto done;
-    }
-    job.ne = b[0].buf; job.trd = b[1].buf; job.u = b[2].buf; job.cn = b[3].buf;
-    job.isn = b[4].buf; job.ct = b[5].buf; job.isa = b[6].buf; job.isb = b[7].buf;
-    job.theta = b[8].buf; job.y = b[9].buf;
-    job.lw = scratch;
-    job.w = job.lw + BLOCK * job.nm;
-    job.P = job.w + BLOCK * job.nm;
-    job.top = job.P + BLOCK * job.npar;
-    job.scale = job.top + BLOCK;
-    Py_BEGIN_ALLOW_THREADS
-    run(&job);
-    Py_END_ALLOW_THREADS
-    PyMem_RawFree(scratch);
     result = Py_NewRef(Py_None);
 done:
     for (int i = 0; i < got; i++)
@@ -215,10 +440,111 @@ done:
     return result;
 }
 
+static PyObject *
+network_recursion(PyObject *self, PyObject *args)
+{
+    PyObject *air_args, *fuel_args;
+    Path air, fuel;
+    Py_buffer ba[10], bf[10];
+    int got_a = 0, got_f = 0;
+    PyObject *result = NULL;
+    double *mem[5] = {NULL};
+    if (!PyArg_ParseTuple(args, "O!O!", &PyTuple_Type, &air_args, &PyTuple_Type, &fuel_args))
+        return NULL;
+    if (parse_path(air_args, &air, ba, &got_a) < 0 || parse_path(fuel_args, &fuel, bf, &got_f) < 0)
+        goto done;
+    if (air.n != fuel.n) {
+        PyErr_SetString(PyExc_ValueError, "network_recursion: the paths' lengths differ");
+        goto done;
+    }
+    if (air.n > 0) {
+        Shared sh;
+        memset(&sh, 0, sizeof sh);
+        Scratch s_main, s_help, s_fuel;
+        sh.air = &air;
+        sh.fuel = &fuel;
+        sh.nseg = (air.n + SEG - 1) / SEG;
+        sh.slot = SEG * (air.ny + 2);
+        mem[0] = scratch_new(&s_main, &air);
+        mem[1] = scratch_new(&s_help, &air);
+        mem[2] = scratch_new(&s_fuel, &fuel);
+        mem[3] = PyMem_RawMalloc(sizeof(double) * WINDOW * sh.slot);
+        mem[4] = PyMem_RawMalloc(sizeof(double) * BLOCK * (fuel.ny + 2));
+        for (int i = 0; i < 5; i++)
+            if (mem[i] == NULL) {
+                PyErr_NoMemory();
+                goto done;
+            }
+        sh.ring = mem[3];
+        sh.fuel_rows = mem[4];
+        sh.helper_scratch = &s_help;
+        sh.helper_fuel_scratch = &s_fuel;
+        for (int i = 0; i < WINDOW; i++)
+            sh.ready[i] = -1;
+        pthread_mutex_init(&sh.mu, NULL);
+        pthread_cond_init(&sh.cv, NULL);
+        Helper hp = {&sh, use_avx2 ? avx2_produce : base_produce,
+                     use_avx2 ? avx2_path : base_path};
+        Py_BEGIN_ALLOW_THREADS
+        pthread_t thread;
+        int started = pthread_create(&thread, NULL, helper_main, &hp) == 0;
+        (use_avx2 ? avx2_air : base_air)(&sh, &s_main);
+        if (started)
+            pthread_join(thread, NULL);
+        else /* no second thread: the fuel path after the air path, here */
+            hp.fuel(&fuel, &s_fuel, sh.fuel_rows);
+        Py_END_ALLOW_THREADS
+        pthread_cond_destroy(&sh.cv);
+        pthread_mutex_destroy(&sh.mu);
+    }
+    result = Py_NewRef(Py_None);
+done:
+    for (int i = 0; i < 5; i++)
+        PyMem_RawFree(mem[i]);
+    for (int i = 0; i < got_a; i++)
+        PyBuffer_Release(&ba[i]);
+    for (int i = 0; i < got_f; i++)
+        PyBuffer_Release(&bf[i]);
+    return result;
+}
+
+/* The kernel's exponential on an array of values <= 0 (for tests). */
+static PyObject *
+exp_nonpositive(PyObject *self, PyObject *args)
+{
+    PyObject *xo, *oo;
+    Py_buffer bx, bo;
+    if (!PyArg_ParseTuple(args, "OO", &xo, &oo) || get(xo, &bx, 0, "x") < 0)
+        return NULL;
+    if (get(oo, &bo, 1, "out") < 0) {
+        PyBuffer_Release(&bx);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (bx.len != bo.len) {
+        PyErr_SetString(PyExc_ValueError, "exp_nonpositive: x and out differ in length");
+    } else {
+        if (use_avx2)
+            avx2_exp(bx.buf, bo.buf, bx.len / 8);
+        else
+            base_exp(bx.buf, bo.buf, bx.len / 8);
+        result = Py_NewRef(Py_None);
+    }
+    PyBuffer_Release(&bx);
+    PyBuffer_Release(&bo);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"path_recursion", path_recursion, METH_VARARGS,
      "path_recursion(ne, trd, u, cn, isn, ct, isa, isb, theta, ny, y): simulate one path "
      "into y (see afrid._kernels.path_recursion); releases the GIL."},
+    {"network_recursion", network_recursion, METH_VARARGS,
+     "network_recursion(air_args, fuel_args): both paths of a network (each a tuple of "
+     "path_recursion's arguments, the same record length) on two threads, the air path's "
+     "weights and blend shared between them; releases the GIL."},
+    {"exp_nonpositive", exp_nonpositive, METH_VARARGS,
+     "exp_nonpositive(x, out): out = exp(x) by the kernel's exponential, for x <= 0."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -231,10 +557,9 @@ PyMODINIT_FUNC
 PyInit__ckernel(void)
 {
     __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
-        run = run_avx2;
+    use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
     PyObject *m = PyModule_Create(&module);
-    if (m != NULL && PyModule_AddStringConstant(m, "ISA", run == run_avx2 ? "avx2+fma" : "base") < 0) {
+    if (m != NULL && PyModule_AddStringConstant(m, "ISA", use_avx2 ? "avx2+fma" : "base") < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -64,6 +64,16 @@ def _compiled() -> Any:
     return path_recursion
 
 
+def _network_kernel() -> Any:
+    """The C kernel of both paths on two threads, or None where the extension was not built
+    (then the two paths run on two Python threads, one each)."""
+    try:
+        from ._ckernel import network_recursion
+    except ImportError:
+        return None
+    return network_recursion
+
+
 def _log_weights(ne, trd, cn, isn, ct, isa, isb, out, top) -> None:
     """Log validities ``out (nM, m)``, shifted per sample so the largest is 0 (short records;
     :func:`afrid._kernels.path_recursion` does the same for long ones)."""
@@ -239,23 +249,13 @@ def simulate_path(
     ne = np.ascontiguousarray(ne, dtype=float)
     tr = np.asarray(tr, dtype=float)
     n = _check_inputs(u=u, ne=ne, tr=tr) if check else u.size
-    unstable = [m for m in path.models if not m.max_pole_modulus < 1.0]
-    if unstable:  # a free run through them diverges (or, a pole at 1, has no steady state)
-        raise ModelError(
-            f"{path.path} path: the local model(s) {', '.join(m.op for m in unstable)} have a "
-            f"pole on or outside the unit circle (largest modulus "
-            f"{max(m.max_pole_modulus for m in unstable):.4g}), a simulation through them "
-            "diverges; refit them or leave them out"
-        )
+    _check_stable(path)
     y = np.empty(n)
     if n == 0:
         return y
     trd = np.ascontiguousarray(delayed(tr, delta))
-    A, B, c = path.stacked()
+    theta, ny = _theta(path)
     nm = len(path.models)
-    # theta[h] = [c, a.., b.., 1]: one blend gives every parameter and the total weight
-    theta = np.ascontiguousarray(np.hstack([c[:, None], A, B, np.ones((nm, 1))]))
-    ny = A.shape[1]
     if weights is None and n >= COMPILED_MIN:
         _compiled()(ne, trd, u, *_validity_arrays(path), theta, ny, y)
         return _finite_output(path, y, ne, trd)
@@ -284,6 +284,42 @@ def simulate_path(
             y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
         _blend_recursion(w, theta, ny, u, y, k0, y0, u[0], pbuf, path, ne, trd)
     return _finite_output(path, y, ne, trd)
+
+
+def _check_stable(path: PathNetwork) -> None:
+    unstable = [m for m in path.models if not m.max_pole_modulus < 1.0]
+    if unstable:  # a free run through them diverges (or, a pole at 1, has no steady state)
+        raise ModelError(
+            f"{path.path} path: the local model(s) {', '.join(m.op for m in unstable)} have a "
+            f"pole on or outside the unit circle (largest modulus "
+            f"{max(m.max_pole_modulus for m in unstable):.4g}), a simulation through them "
+            "diverges; refit them or leave them out"
+        )
+
+
+def _theta(path: PathNetwork) -> tuple[np.ndarray, int]:
+    """``theta[h] = [c, a.., b.., 1]`` (one blend gives every parameter and the total weight)
+    and ``ny``."""
+    A, B, c = path.stacked()
+    theta = np.hstack([c[:, None], A, B, np.ones((len(path.models), 1))])
+    return np.ascontiguousarray(theta), A.shape[1]
+
+
+def _simulate_both(kernel: Any, network: Network, ne: np.ndarray, tr: np.ndarray,
+                   fp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both paths of a long record in one call of the C kernel (two threads, the air path's
+    weights and blend shared between them); the same result as :func:`simulate_path` each."""
+    ne = np.ascontiguousarray(ne)
+    trd = np.ascontiguousarray(delayed(tr, network.delta))
+    args, out = [], []
+    for path, u in ((network.air, tr), (network.fuel, fp)):
+        _check_stable(path)
+        y = np.empty(ne.size)
+        args.append((ne, trd, np.ascontiguousarray(u), *_validity_arrays(path), *_theta(path), y))
+        out.append(y)
+    kernel(*args)
+    return (_finite_output(network.air, out[0], ne, trd),
+            _finite_output(network.fuel, out[1], ne, trd))
 
 
 def _validity_arrays(path: PathNetwork) -> tuple[np.ndarray, ...]:
@@ -338,7 +374,11 @@ def simulate(
         path, u = jobs[name]
         return simulate_path(path, u, ne, tr, network.delta, check=False)
 
-    if len(jobs) == 2 and ne.size >= _PARALLEL_MIN:
+    both = len(jobs) == 2 and ne.size >= _PARALLEL_MIN
+    kernel = _network_kernel() if both else None
+    if kernel is not None:
+        out = dict(zip(jobs, _simulate_both(kernel, network, ne, tr, fp), strict=True))
+    elif both:
         # the kernels release the GIL: the two paths are independent, so use two cores
         with ThreadPoolExecutor(max_workers=2) as pool:
             out = dict(zip(jobs, pool.map(run, jobs), strict=True))
