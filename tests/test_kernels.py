@@ -3,6 +3,10 @@ them (the numpy path and the per-sample loop of tests/test_simulate.py agree on 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -51,6 +55,45 @@ def test_compiled_kernels_equal_the_numpy_path(net, name, kernel):
                *simulate._validity_arrays(pnet), theta, pnet.stacked()[0].shape[1], y)
         # the same arithmetic up to the order of sums and the exponential (1 ulp)
         np.testing.assert_allclose(y, reference, rtol=1e-12, err_msg=name)
+        if name == "C":  # against the numba twin: the same sums, some fused in AVX2
+            y_numba = np.empty(N)
+            _kernels.path_recursion(np.ascontiguousarray(ne), trd, np.ascontiguousarray(u),
+                                    *simulate._validity_arrays(pnet), theta,
+                                    pnet.stacked()[0].shape[1], y_numba)
+            np.testing.assert_allclose(y, y_numba, rtol=1e-14, err_msg=name)
+
+
+_BIT_FOR_BIT = """
+import sys
+import numpy as np
+from afrid import _ckernel, _kernels, simulate
+from afrid.paper import bench_engine, published_network
+sys.path.insert(0, sys.argv[1])
+from test_kernels import N, _inputs
+assert _ckernel.ISA == "base", _ckernel.ISA
+x = -np.linspace(0, 700, 100_001)
+got = np.empty_like(x)
+_ckernel.exp_nonpositive(x, got)
+np.testing.assert_array_equal(got, _kernels.exp_nonpositive(x))
+for net in (published_network(), bench_engine()):
+    ne, tr, fp = _inputs(N, seed=7)
+    trd = np.ascontiguousarray(simulate.delayed(tr, net.delta))
+    for pnet, u in ((net.air, tr), (net.fuel, fp)):
+        args = (ne, trd, u, *simulate._validity_arrays(pnet), *simulate._theta(pnet))
+        y_c, y_numba = np.empty(N), np.empty(N)
+        _ckernel.path_recursion(*args, y_c)
+        _kernels.path_recursion(*args, y_numba)
+        np.testing.assert_array_equal(y_c, y_numba, err_msg=pnet.path)
+"""
+
+
+def test_the_c_baseline_build_equals_the_numba_twin_bit_for_bit():
+    # the same sums in the same order, IEEE throughout (no multiply-adds in either); the AVX2
+    # build fuses products into multiply-adds, within 1e-14 (the test above)
+    pytest.importorskip("afrid._ckernel")
+    env = {**os.environ, "AFRID_CKERNEL_ISA": "base"}
+    subprocess.run([sys.executable, "-c", _BIT_FOR_BIT, os.path.dirname(__file__)], env=env,
+                   check=True)
 
 
 def test_simulate_uses_the_compiled_kernel_for_long_records():
@@ -82,9 +125,10 @@ def test_the_kernel_exponential_is_within_one_ulp():
     np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
 
 
-def test_the_c_exponential_equals_the_numba_one():
+def test_the_c_exponential_is_within_one_ulp():
     _ckernel = pytest.importorskip("afrid._ckernel")
     x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
     got = np.empty_like(x)
     _ckernel.exp_nonpositive(x, got)
-    np.testing.assert_array_equal(got, _kernels.exp_nonpositive(x))  # the same arithmetic
+    np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
+    np.testing.assert_allclose(got, _kernels.exp_nonpositive(x), rtol=2.5e-16, atol=0)

@@ -14,21 +14,31 @@
  * one thread; network_recursion() runs the fuel path and a share of the air path's produce()
  * on a second thread (segments claimed under a mutex, a ring of WINDOW segments), so the two
  * paths' work divides over two cores. Every sample's arithmetic is the same whichever thread
- * computes it, so the result does not depend on thread timing.
+ * computes it, so the result does not depend on thread timing (bit for bit the same as
+ * path_recursion; tests/test_kernels.py).
  *
  * Arrays arrive through the buffer protocol (C-contiguous float64), so no numpy headers are
  * needed to build. The loops are written to vectorise; the hot functions are compiled twice,
- * for AVX2 + FMA and for the baseline, and chosen once at import by the CPU's features.
+ * for AVX2 + FMA and for the baseline, and chosen once at import by the CPU's features
+ * (AFRID_CKERNEL_ISA=base forces the baseline, for tests). The AVX2 build fuses products into
+ * multiply-adds (-ffp-contract=fast); the baseline has none, and equals the numba twin (which
+ * does not fuse either) bit for bit.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <pthread.h>
 #include <stdint.h>
+#include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define BLOCK 256   /* samples of one produce() pass: weights and parameters stay in L1 */
 #define SEG 2048    /* samples of one segment of network_recursion's ring */
 #define WINDOW 8    /* segments of the ring */
+#define MAX_FIXED_NY 4 /* consume() is specialised for ny = 1 .. 4 */
+
+/* four doubles, loaded and stored at any 8-byte alignment */
+typedef double v4d __attribute__((vector_size(32), aligned(8), may_alias));
 
 static const double INV_LN2_64 = 92.33248261689366; /* 64 / ln 2 */
 static const double LN2_64_HI = 6.93147180369123816490e-01 / 64.0;
@@ -121,6 +131,9 @@ produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *re
     const double *ne = p->ne, *trd = p->trd, *u = p->u, *theta = p->theta;
     double *restrict lw = s->lw, *restrict w = s->w, *restrict P = s->P;
     double *restrict top = s->top;
+    /* the log-validities and their largest per sample */
+    for (Py_ssize_t r = 0; r < m; r++)
+        top[r] = -HUGE_VAL;
     for (Py_ssize_t h = 0; h < nm; h++) {
         const double c_ne = p->cn[h], s_ne = p->isn[h], c_tr = p->ct[h];
         const double s_up = p->isa[h], s_dn = p->isb[h];
@@ -130,14 +143,11 @@ produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *re
             double x = (ne[k0 + r] - c_ne) * s_ne;
             double up = (dt > 0.0 ? dt : 0.0) * s_up;
             double dn = (dt < 0.0 ? dt : 0.0) * s_dn;
-            row[r] = -(x * x + up * up + dn * dn);
+            const double v = -(x * x + up * up + dn * dn);
+            row[r] = v;
+            top[r] = v > top[r] ? v : top[r];
         }
     }
-    for (Py_ssize_t r = 0; r < m; r++)
-        top[r] = lw[r];
-    for (Py_ssize_t h = 1; h < nm; h++)
-        for (Py_ssize_t r = 0; r < m; r++)
-            top[r] = top[r] > lw[h * BLOCK + r] ? top[r] : lw[h * BLOCK + r];
     for (Py_ssize_t h = 0; h < nm; h++) {
         for (Py_ssize_t r = 0; r < m; r++) {
             const double v = lw[h * BLOCK + r] - top[r];
@@ -145,31 +155,73 @@ produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *re
         }
         exp_block(lw + h * BLOCK, w + h * BLOCK, m);
     }
-    /* P[j] = sum_h theta[h, j] w[h], three models a pass */
-    for (Py_ssize_t j = 0; j < npar; j++) {
-        double *restrict Pj = P + j * BLOCK;
-        for (Py_ssize_t r = 0; r < m; r++)
-            Pj[r] = 0.0;
-        Py_ssize_t h = 0;
-        for (; h + 3 <= nm; h += 3) {
-            const double t0 = theta[h * npar + j], t1 = theta[(h + 1) * npar + j];
-            const double t2 = theta[(h + 2) * npar + j];
-            const double *w0 = w + h * BLOCK, *w1 = w0 + BLOCK, *w2 = w1 + BLOCK;
-            for (Py_ssize_t r = 0; r < m; r++)
-                Pj[r] += t0 * w0[r] + t1 * w1[r] + t2 * w2[r];
+    /* P[j] = sum_h theta[h, j] w[h], summed in the order of h; 16 samples of two parameters
+     * at a time in registers, so each load of w feeds two multiply-adds and P is stored once.
+     * The a's go straight into their rows of out. */
+#define DST(j) ((j) >= 1 && (j) <= ny ? out + (j) * stride : P + (j) * BLOCK)
+    Py_ssize_t j = 0;
+    for (; j + 2 <= npar; j += 2) {
+        double *restrict Pj = DST(j), *restrict Pk = DST(j + 1);
+        Py_ssize_t r = 0;
+        for (; r + 16 <= m; r += 16) {
+            v4d a0 = {0.0, 0.0, 0.0, 0.0}, a1 = a0, a2 = a0, a3 = a0;
+            v4d b0 = a0, b1 = a0, b2 = a0, b3 = a0;
+            for (Py_ssize_t h = 0; h < nm; h++) {
+                const double t = theta[h * npar + j], u_ = theta[h * npar + j + 1];
+                const v4d tv = {t, t, t, t}, uv = {u_, u_, u_, u_};
+                const double *wr = w + h * BLOCK + r;
+                const v4d w0 = *(const v4d *)wr, w1 = *(const v4d *)(wr + 4);
+                const v4d w2 = *(const v4d *)(wr + 8), w3 = *(const v4d *)(wr + 12);
+                a0 += tv * w0; a1 += tv * w1; a2 += tv * w2; a3 += tv * w3;
+                b0 += uv * w0; b1 += uv * w1; b2 += uv * w2; b3 += uv * w3;
+            }
+            *(v4d *)(Pj + r) = a0; *(v4d *)(Pj + r + 4) = a1;
+            *(v4d *)(Pj + r + 8) = a2; *(v4d *)(Pj + r + 12) = a3;
+            *(v4d *)(Pk + r) = b0; *(v4d *)(Pk + r + 4) = b1;
+            *(v4d *)(Pk + r + 8) = b2; *(v4d *)(Pk + r + 12) = b3;
         }
-        for (; h < nm; h++) {
-            const double t0 = theta[h * npar + j];
-            const double *w0 = w + h * BLOCK;
-            for (Py_ssize_t r = 0; r < m; r++)
-                Pj[r] += t0 * w0[r];
+        for (; r < m; r++) {
+            double acc = 0.0, acc2 = 0.0;
+            for (Py_ssize_t h = 0; h < nm; h++) {
+                acc += theta[h * npar + j] * w[h * BLOCK + r];
+                acc2 += theta[h * npar + j + 1] * w[h * BLOCK + r];
+            }
+            Pj[r] = acc;
+            Pk[r] = acc2;
         }
     }
+    for (; j < npar; j++) {
+        double *restrict Pj = DST(j);
+        Py_ssize_t r = 0;
+        for (; r + 16 <= m; r += 16) {
+            v4d acc0 = {0.0, 0.0, 0.0, 0.0}, acc1 = acc0, acc2 = acc0, acc3 = acc0;
+            for (Py_ssize_t h = 0; h < nm; h++) {
+                const double t = theta[h * npar + j];
+                const v4d tv = {t, t, t, t};
+                const double *wr = w + h * BLOCK + r;
+                acc0 += tv * *(const v4d *)(wr);
+                acc1 += tv * *(const v4d *)(wr + 4);
+                acc2 += tv * *(const v4d *)(wr + 8);
+                acc3 += tv * *(const v4d *)(wr + 12);
+            }
+            *(v4d *)(Pj + r) = acc0;
+            *(v4d *)(Pj + r + 4) = acc1;
+            *(v4d *)(Pj + r + 8) = acc2;
+            *(v4d *)(Pj + r + 12) = acc3;
+        }
+        for (; r < m; r++) {
+            double acc = 0.0;
+            for (Py_ssize_t h = 0; h < nm; h++)
+                acc += theta[h * npar + j] * w[h * BLOCK + r];
+            Pj[r] = acc;
+        }
+    }
+#undef DST
     const double *total = P + (npar - 1) * BLOCK;
     if (k0 == 0) {
         double sa = 0.0, sb = 0.0;
         for (Py_ssize_t i = 0; i < ny; i++)
-            sa += P[(1 + i) * BLOCK] / total[0];
+            sa += out[(1 + i) * stride] / total[0];
         for (Py_ssize_t i = 0; i < nb; i++)
             sb += P[(1 + ny + i) * BLOCK] / total[0];
         p->y0 = (sb * u[0] + P[0] / total[0]) / (1.0 + sa);
@@ -190,8 +242,6 @@ produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *re
             }
         }
     }
-    for (Py_ssize_t i = 0; i < ny; i++)
-        memcpy(out + (1 + i) * stride, P + (1 + i) * BLOCK, sizeof(double) * m);
     double *restrict inv = out + (1 + ny) * stride;
     for (Py_ssize_t r = 0; r < m; r++)
         inv[r] = 1.0 / total[r];
@@ -208,17 +258,45 @@ produce_run(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *out,
 
 /* The recursion over samples k0 .. k0 + m - 1 from produce()'s rows: everything that does
  * not depend on y(k - 1) first, so one multiply-add and one multiplication stand between two
- * outputs. Outputs before k = 0 are y0. */
+ * outputs. Outputs before k = 0 are y0. past[i] = y(k - 1 - i): with ny a constant (the
+ * specialisations below) it lives in registers. */
+static inline __attribute__((always_inline)) void
+consume_n(const Path *p, Py_ssize_t k0, Py_ssize_t m, const double *restrict in,
+          Py_ssize_t stride, const Py_ssize_t ny)
+{
+    double *restrict y = p->y;
+    const double *a1 = in + stride, *inv = in + (1 + ny) * stride;
+    double past[MAX_FIXED_NY];
+    for (Py_ssize_t i = 0; i < ny; i++)
+        past[i] = k0 - 1 - i >= 0 ? y[k0 - 1 - i] : p->y0;
+    for (Py_ssize_t r = 0; r < m; r++) {
+        double acc = in[r];
+        for (Py_ssize_t i = ny - 1; i > 0; i--)
+            acc -= in[(1 + i) * stride + r] * past[i];
+        const double v = (acc - a1[r] * past[0]) * inv[r];
+        y[k0 + r] = v;
+        for (Py_ssize_t i = ny - 1; i > 0; i--)
+            past[i] = past[i - 1];
+        past[0] = v;
+    }
+}
+
 static inline __attribute__((always_inline)) void
 consume(const Path *p, Py_ssize_t k0, Py_ssize_t m, const double *restrict in,
         Py_ssize_t stride)
 {
     const Py_ssize_t ny = p->ny;
+    switch (ny) {
+    case 1: consume_n(p, k0, m, in, stride, 1); return;
+    case 2: consume_n(p, k0, m, in, stride, 2); return;
+    case 3: consume_n(p, k0, m, in, stride, 3); return;
+    case 4: consume_n(p, k0, m, in, stride, 4); return;
+    default: break;
+    }
     double *restrict y = p->y;
     const double y0 = p->y0;
     const double *a1 = in + stride, *inv = in + (1 + ny) * stride;
-    Py_ssize_t r = 0;
-    for (; r < m && k0 + r < ny; r++) {
+    for (Py_ssize_t r = 0; r < m; r++) {
         const Py_ssize_t k = k0 + r;
         double acc = in[r];
         for (Py_ssize_t i = ny - 1; i > 0; i--) {
@@ -226,13 +304,6 @@ consume(const Path *p, Py_ssize_t k0, Py_ssize_t m, const double *restrict in,
             acc -= in[(1 + i) * stride + r] * (j >= 0 ? y[j] : y0);
         }
         y[k] = (acc - a1[r] * (k >= 1 ? y[k - 1] : y0)) * inv[r];
-    }
-    for (; r < m; r++) {
-        const Py_ssize_t k = k0 + r;
-        double acc = in[r];
-        for (Py_ssize_t i = ny - 1; i > 0; i--)
-            acc -= in[(1 + i) * stride + r] * y[k - 1 - i];
-        y[k] = (acc - a1[r] * y[k - 1]) * inv[r];
     }
 }
 
@@ -309,7 +380,9 @@ helper_main(void *arg)
     return NULL;
 }
 
-static void
+/* always inlined: consume() must be compiled for the variant's instruction set (the same
+ * contraction into multiply-adds as path_recursion, so the same result) */
+static inline __attribute__((always_inline)) void
 air_main(Shared *sh, const Scratch *s, produce_fn fn)
 {
     for (Py_ssize_t i = 0; i < sh->nseg; i++) {
@@ -558,6 +631,9 @@ PyInit__ckernel(void)
 {
     __builtin_cpu_init();
     use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    const char *isa = getenv("AFRID_CKERNEL_ISA"); /* "base": the baseline build (tests) */
+    if (isa != NULL && strcmp(isa, "base") == 0)
+        use_avx2 = 0;
     PyObject *m = PyModule_Create(&module);
     if (m != NULL && PyModule_AddStringConstant(m, "ISA", use_avx2 ? "avx2+fma" : "base") < 0) {
         Py_DECREF(m);

@@ -32,15 +32,19 @@ BLOCK = 256
 # exp(x) = 2**(k / 64) * exp(r), k = round(64 x / ln 2), |r| <= ln(2) / 128;
 # 2**(k / 64) = 2**(k >> 6) * _EXP2_64[k & 63], exp(r) - 1 by its Taylor series to r**6 / 6!
 # (truncation below 3e-20). k is rounded by adding 1.5 * 2**52, which leaves it in the low
-# bits of the sum; that needs IEEE rounding at every step, so the flags below allow
-# contraction into FMA but no reassociation (fastmath=True would fold the shift).
+# bits of the sum; that needs IEEE rounding at every step, so the flags below allow no
+# reassociation (fastmath=True would fold the shift). Nor contraction into multiply-adds:
+# LLVM's choice of which products to fuse differed between a process that compiled the
+# kernel and one that loaded it from the cache (results 1e-15 apart), so the twin keeps
+# IEEE arithmetic as written, the same in every process (the C kernel's baseline build does
+# the same sums; its AVX2 build fuses them, within 1e-14 of this).
 _INV_LN2_64 = 92.33248261689366
 _LN2_64_HI = 6.93147180369123816490e-01 / 64.0
 _LN2_64_LO = 1.90821492927058770002e-10 / 64.0
 _SHIFT = 6755399441055744.0
 _BIAS = int(np.array(_SHIFT).view(np.int64)) - 1023 * 64
 _FLOOR = -700.0  # exp(-700) ~ 1e-304: weights below it are zero to any double sum
-_FLAGS = {"contract", "nnan", "ninf", "nsz", "arcp"}
+_FLAGS = {"nnan", "ninf", "nsz"}  # no contract, no arcp: IEEE sums and divisions
 # 2**(j / 64), j = 0..63, correctly rounded (the C kernel's EXP2_64)
 _EXP2_64 = np.array([float.fromhex(v) for v in (
     "0x1.0000000000000p+0", "0x1.02c9a3e778061p+0", "0x1.059b0d3158574p+0",
@@ -99,25 +103,16 @@ def _exp_block(x, out, scale, m):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True, fastmath=_FLAGS)
 def _blend(theta, w, P, m):  # pragma: no cover - compiled
-    """``P[j, :m] = sum_h theta[h, j] w[h, :m]``, three models a pass (a third of the loads and
-    stores of ``P`` that one model a pass costs)."""
+    """``P[j, :m] = sum_h theta[h, j] w[h, :m]``, summed in the order of ``h`` (the C kernel
+    keeps the sums in registers, 16 samples of two parameters at a time: the same sums)."""
     nm, npar = theta.shape
     for j in range(npar):
         for r in range(m):
             P[j, r] = 0.0
-        h = 0
-        while h + 3 <= nm:
-            t0 = theta[h, j]
-            t1 = theta[h + 1, j]
-            t2 = theta[h + 2, j]
+        for h in range(nm):
+            t = theta[h, j]
             for r in range(m):
-                P[j, r] += t0 * w[h, r] + t1 * w[h + 1, r] + t2 * w[h + 2, r]
-            h += 3
-        while h < nm:
-            t0 = theta[h, j]
-            for r in range(m):
-                P[j, r] += t0 * w[h, r]
-            h += 1
+                P[j, r] += t * w[h, r]
 
 
 @njit(cache=True, nogil=True)
@@ -136,6 +131,8 @@ def _produce(ne, trd, u, cn, isn, ct, isa, isb, theta, ny, k0, m, lw, w, P, top,
     the steady state at the first sample when ``k0 == 0`` (else 0)."""
     nm, npar = theta.shape
     nb = npar - 2 - ny
+    for r in range(m):
+        top[r] = -np.inf
     for h in range(nm):
         c_ne = cn[h]
         s_ne = isn[h]
@@ -147,12 +144,9 @@ def _produce(ne, trd, u, cn, isn, ct, isa, isb, theta, ny, k0, m, lw, w, P, top,
             x = (ne[k0 + r] - c_ne) * s_ne
             up = max(dt, 0.0) * s_up
             dn = min(dt, 0.0) * s_dn
-            lw[h, r] = -(x * x + up * up + dn * dn)
-    for r in range(m):
-        top[r] = lw[0, r]
-    for h in range(1, nm):
-        for r in range(m):
-            top[r] = max(top[r], lw[h, r])
+            v = -(x * x + up * up + dn * dn)
+            lw[h, r] = v
+            top[r] = max(top[r], v)
     for h in range(nm):
         for r in range(m):
             lw[h, r] = max(lw[h, r] - top[r], _FLOOR)

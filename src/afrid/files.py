@@ -577,9 +577,16 @@ def write_table(
         The output cannot be written (see :func:`check_output`).
     """
     arrow = _with_meta(frame, path, kind, meta)
-    buf = io.BytesIO()
-    pq.write_table(arrow, buf, **_encoding_options(arrow))
-    write_bytes(buf.getvalue(), path)
+    options = _encoding_options(arrow)
+    st = _stat(str(path)) if str(path) != "-" else None
+    if str(path) == "-" or (st is not None and _is_stream(st)):
+        buf = io.BytesIO()
+        pq.write_table(arrow, buf, **options)
+        write_bytes(buf.getbuffer(), path)
+        return
+    # a regular file: straight into its temporary file (no copy of the whole file in memory)
+    with _atomic(str(path)) as fh:
+        pq.write_table(arrow, fh, **options)
 
 
 def _with_meta(frame: pd.DataFrame | pa.Table, path: str | os.PathLike, kind: str,

@@ -8,7 +8,9 @@ Records of :data:`COMPILED_MIN` samples or more run one compiled pass per path t
 the log-validities, their exponentials, the blend of every parameter and the total weight and
 the recursion, block by block: the C extension ``afrid._ckernel``, or numba's
 :mod:`afrid._kernels` where the extension was not built (imported then and only then, machine
-code from the on-disk cache). Shorter records run the same arithmetic in numpy and a Python
+code from the on-disk cache). Both paths of a record of :data:`_PARALLEL_MIN` samples or more
+run in one call of the C kernel on two threads, the air path's blend shared between them (with
+numba: one path a thread). Shorter records run the same arithmetic in numpy and a Python
 loop, in chunks of 4096 samples, which costs less than loading a compiled kernel
 (docs/dependencies.md). The choice depends on the record length only, so a record gives the
 same result in every process.
@@ -97,10 +99,15 @@ def _no_weight(path: PathNetwork, k: int, ne: np.ndarray, trd: np.ndarray) -> Mo
 
 def _finite_output(path: PathNetwork, y: np.ndarray, ne: np.ndarray, trd: np.ndarray
                    ) -> np.ndarray:
-    """``y``, or the ModelError of its first non-finite sample (one pass over the result)."""
-    if np.all(np.isfinite(y)):
+    """``y``, or the ModelError of its first non-finite sample (one pass over the result: a
+    finite sum has no NaN or infinity among its terms)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(y.sum()):
+            return y
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size == 0:  # finite, but the sum overflowed
         return y
-    k = int(np.flatnonzero(~np.isfinite(y))[0])
+    k = int(bad[0])
     lw, top = np.empty((len(path.models), 1)), np.empty(1)
     _log_weights(ne[k:k + 1], trd[k:k + 1], *_validity_arrays(path), lw, top)
     if not np.exp(lw).sum() > 0:  # also NaN: every validity underflowed (or overflowed)
@@ -390,8 +397,11 @@ def simulate(
     mf_l = mf if mf is not None else mf_fixed
     lam = None
     if ma_l is not None and mf_l is not None:
-        lam = np.asarray(ma_l, dtype=float) / (network.lth * np.asarray(mf_l, dtype=float))
-        lam = np.broadcast_to(lam, ne.shape).copy()
+        den = network.lth * np.asarray(mf_l, dtype=float)
+        if den.shape == ne.shape and den is not mf_l:  # a new array: divide in place
+            lam = np.divide(np.asarray(ma_l, dtype=float), den, out=den)
+        else:
+            lam = np.broadcast_to(np.asarray(ma_l, dtype=float) / den, ne.shape).copy()
     return Simulation(ma_s=ma, mf_s=mf, lambda_s=lam)
 
 
@@ -421,17 +431,19 @@ def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
     keys = None
     if "op" in table.columns and "path" in table.columns:
         keys = np.char.add(np.char.add(table.strings("op"), "/"), table.strings("path"))
-    out = {name: np.full(n, np.nan) for name in ("ma_s", "mf_s", "lambda_s")}
+    names = ("ma_s", "mf_s", "lambda_s")
+    out: dict[str, np.ndarray] = {}
     for key, rows in experiment_rows_of_keys(keys):
         where = table.source if key is None else f"{table.source} ({key})"
         part = {c: (v if rows is None else v[rows]) for c, v in cols.items()}
         check_sample_time(time_step(part["time"], where), network.sample_time, where)
         sim = simulate(network, part["ne"], part["tr"], part["fp"], check=False)
-        for name, target in out.items():
+        for name in names:
             value = getattr(sim, name)
             if value is not None:
-                if rows is None:
+                if rows is None:  # one experiment: the result is the column
                     out[name] = value
                 else:
-                    target[rows] = value
-    return table.with_columns(out)
+                    out.setdefault(name, np.full(n, np.nan))[rows] = value
+    return table.with_columns({name: out[name] if name in out else np.full(n, np.nan)
+                               for name in names})
