@@ -161,3 +161,29 @@ def test_blended_parameters_are_the_weighted_sums(rng):
     assert cbar[k] == pytest.approx(sum(w[k, h] * m.c for h, m in enumerate(net.air.models)))
     b6 = [np.pad(m.b, (0, 6 - m.nb)) for m in net.air.models]
     assert bbar[k] == pytest.approx(sum(w[k, h] * b for h, b in enumerate(b6)))
+
+
+def test_a_large_simulated_table_replaces_its_output_whole(tmp_path):
+    # write_table reserves the temporary file's blocks for about the data's size and cuts the
+    # rest: the file read back is the table, whatever stood at the path before
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from afrid.files import ArrowTable, write_table
+    from afrid.simulate import simulate_table
+
+    n = 200_000  # 7 float columns: 11 MB, above write_table's 4 MiB threshold
+    k = np.arange(n)
+    rng = np.random.default_rng(3)
+    table = pa.table({
+        "time": k * 0.1, "ne": 1500 + 500 * np.sin(k / 5000) + rng.normal(0, 20, n),
+        "tr": 6.5 + 2.5 * np.sin(k / 700), "fp": 4.0 + 0.4 * np.sign(np.sin(k / 37))})
+    data = simulate_table(published_network(), ArrowTable(table, source="big"))
+    out = tmp_path / "sim.parquet"
+    out.write_bytes(b"x" * 30_000_000)  # a larger file stood there
+    write_table(data, out, kind="signals")
+    back = pq.ParquetFile(out).read()
+    assert back.num_rows == n
+    for name in ("time", "ne", "ma_s", "mf_s", "lambda_s"):
+        np.testing.assert_array_equal(back.column(name).to_numpy(), data.column(name).to_numpy())
+    assert [p.name for p in tmp_path.iterdir()] == ["sim.parquet"]  # no temporary file left

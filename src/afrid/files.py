@@ -584,8 +584,10 @@ def write_table(
         pq.write_table(arrow, buf, **options)
         write_bytes(buf.getbuffer(), path)
         return
-    # a regular file: straight into its temporary file (no copy of the whole file in memory)
-    with _atomic(str(path)) as fh:
+    # a regular file: straight into its temporary file (no copy of the whole file in memory),
+    # its blocks reserved for about the size of the data (see _atomic)
+    hint = arrow.nbytes + arrow.nbytes // 64 + 2**20 if arrow.nbytes >= 2**22 else 0
+    with _atomic(str(path), size_hint=hint) as fh:
         pq.write_table(arrow, fh, **options)
 
 
@@ -762,9 +764,15 @@ def write_bytes(data: bytes, path: str | os.PathLike) -> None:
 
 
 @contextlib.contextmanager
-def _atomic(name: str):
+def _atomic(name: str, size_hint: int = 0):
     """A binary file to write the content of regular file ``name`` into: a temporary file
-    beside it, renamed into place when the block ends without error, else removed."""
+    beside it, renamed into place when the block ends without error, else removed.
+
+    ``size_hint``: about the bytes to come; the temporary file's blocks are allocated for them
+    first (and the rest released at the end). Renaming over an existing file makes ext4 push
+    a new file's not yet allocated blocks to the disk first, 30 ms per 56 MB on this
+    project's machine; allocated blocks are not pushed.
+    """
     st = _stat(name)
     target = os.path.realpath(name)
     mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask()
@@ -777,7 +785,15 @@ def _atomic(name: str):
     _PENDING.add(tmp)
     try:
         with os.fdopen(fd, "wb") as fh:
+            if size_hint:
+                try:
+                    os.posix_fallocate(fd, 0, size_hint)
+                except (OSError, AttributeError):  # no such call or not on this filesystem
+                    size_hint = 0
             yield fh
+            if size_hint:
+                fh.flush()
+                os.ftruncate(fd, fh.tell())
             os.fchmod(fh.fileno(), mode)
         os.replace(tmp, target)
     except OSError as exc:
