@@ -3,11 +3,15 @@
 Prints, in one run on this machine:
 - in-process: 10^6 samples through both paths of the published model and one order-4
   ``scipy.signal.lfilter`` on 10^6 samples, interleaved, median of 9 after warm-up: target
-  ratio <= 5 (moonshot <= 3); the kernel in use (C extension or numba);
+  ratio <= 5 (moonshot <= 3); the kernel in use (C extension or numba); each path alone on
+  one thread, CPU time (steadier than wall time on a shared machine): the two paths' sum is
+  the work that ``simulate`` divides over two cores;
 - CLI: ``afrid simulate`` on a 10^6-row file less its start-up (the same command on a
   10-row file), medians of 7 interleaved runs, against the same lfilter figure: target ratio
   <= 15 (moonshot <= 6), and the 10-row start-up itself: target <= 0.40 s;
 - ``afrid simulate --help`` (median of 5): target <= 0.35 s.
+
+The machine's load average is printed before and after (the figures move with it).
 
 Run: ``.venv/bin/python benchmarks/bench_simulate.py``
 """
@@ -26,7 +30,7 @@ from scipy.signal import butter, lfilter
 
 from afrid.modelfiles import write_network
 from afrid.paper import published_network
-from afrid.simulate import COMPILED_MIN, simulate
+from afrid.simulate import COMPILED_MIN, simulate, simulate_path
 
 N = 1_000_000
 
@@ -75,7 +79,23 @@ def kernel_name() -> str:
         return "numba (the C extension is not built)"
 
 
+def cpu_median(fn, repeat=7):
+    """Median CPU time of the calling thread for ``fn`` after one warm-up."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.thread_time()
+        fn()
+        times.append(time.thread_time() - t)
+    return statistics.median(times)
+
+
+def load() -> str:
+    return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main() -> None:
+    print(load())
     net = published_network()
     frame = inputs(N)
     ne, tr, fp = (frame[c].to_numpy() for c in ("ne", "tr", "fp"))
@@ -88,6 +108,10 @@ def main() -> None:
     print(f"network, both paths, 1e6 samples:       {t_net * 1e3:8.2f} ms  "
           f"ratio {t_net / t_lfilter:5.1f} (target <= 5, moonshot <= 3); pairwise ratios "
           f"{ratios[0]:.1f} .. {ratios[-1]:.1f}")
+    for path, u in ((net.air, tr), (net.fuel, fp)):
+        cpu = cpu_median(lambda path=path, u=u: simulate_path(path, u, ne, tr, net.delta))
+        print(f"{path.path} path alone, one thread, 1e6:       {cpu * 1e3:8.2f} ms cpu "
+              f"({len(path.models)} local models)")
 
     afrid = afrid_cli()
     with tempfile.TemporaryDirectory() as tmp:
@@ -109,6 +133,7 @@ def main() -> None:
         print(f"start-up on 10 rows: {t_small.wall:.3f} s (target <= 0.40 s, moonshot <= 0.25 s)")
     (t_help,) = time_command([*afrid, "simulate", "--help"], runs=5)
     print(f"afrid simulate --help:                   {t_help.wall:8.3f} s   (target <= 0.35)")
+    print(load())
 
 
 if __name__ == "__main__":
