@@ -132,3 +132,28 @@ def test_the_c_exponential_is_within_one_ulp():
     _ckernel.exp_nonpositive(x, got)
     np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
     np.testing.assert_allclose(got, _kernels.exp_nonpositive(x), rtol=2.5e-16, atol=0)
+
+
+@pytest.mark.parametrize("ny", [1, 6])
+def test_kernels_for_orders_outside_the_specialised_recursions(ny):
+    # consume() keeps the past outputs in registers for ny <= 4 and loops over memory above:
+    # both against the numpy path, on two models blended along a long record
+    from afrid.model import LocalARX, PathNetwork, Validity
+
+    models = tuple(  # stable: real poles inside the unit circle
+        LocalARX(a=np.poly(np.linspace(lo, lo + 0.5, ny))[1:], b=[0.0, 0.3, 0.1], d=1,
+                 u_e=5.0, y_e=2.0 + lo, ne_e=ne_e, tr_e=5.0, op=f"OP{i}", path="air")
+        for i, (lo, ne_e) in enumerate(((0.3, 1000.0), (0.2, 2000.0))))
+    path = PathNetwork(path="air", models=models,
+                       validities=tuple(Validity(ne_e=m.ne_e, tr_e=5.0) for m in models))
+    ne, tr, _ = _inputs(N, seed=3)
+    reference = _numpy_path(path, tr, ne, tr, 2)
+    atol = 1e-12 * np.abs(reference).max()  # the output crosses zero
+    np.testing.assert_allclose(simulate.simulate_path(path, tr, ne, tr, 2), reference,
+                               rtol=1e-12, atol=atol)
+    theta, order = simulate._theta(path)
+    assert order == ny
+    y = np.empty(N)
+    _kernels.path_recursion(ne, np.ascontiguousarray(simulate.delayed(tr, 2)), tr,
+                            *simulate._validity_arrays(path), theta, order, y)
+    np.testing.assert_allclose(y, reference, rtol=1e-12, atol=atol)
