@@ -138,6 +138,15 @@ produce_block(Path *p, const Scratch *s, Py_ssize_t k0, Py_ssize_t m, double *re
         const double c_ne = p->cn[h], s_ne = p->isn[h], c_tr = p->ct[h];
         const double s_up = p->isa[h], s_dn = p->isb[h];
         double *restrict row = lw + h * BLOCK;
+        if (s_up == 0.0 && s_dn == 0.0) { /* no throttle term (infinite widths): -(x*x + 0) */
+            for (Py_ssize_t r = 0; r < m; r++) {
+                double x = (ne[k0 + r] - c_ne) * s_ne;
+                const double v = -(x * x);
+                row[r] = v;
+                top[r] = v > top[r] ? v : top[r];
+            }
+            continue;
+        }
         for (Py_ssize_t r = 0; r < m; r++) {
             double dt = trd[k0 + r] - c_tr;
             double x = (ne[k0 + r] - c_ne) * s_ne;

@@ -139,6 +139,13 @@ def _produce(ne, trd, u, cn, isn, ct, isa, isb, theta, ny, k0, m, lw, w, P, top,
         c_tr = ct[h]
         s_up = isa[h]
         s_dn = isb[h]
+        if s_up == 0.0 and s_dn == 0.0:  # no throttle term (infinite widths): -(x*x + 0)
+            for r in range(m):
+                x = (ne[k0 + r] - c_ne) * s_ne
+                v = -(x * x)
+                lw[h, r] = v
+                top[r] = max(top[r], v)
+            continue
         for r in range(m):
             dt = trd[k0 + r] - c_tr
             x = (ne[k0 + r] - c_ne) * s_ne
