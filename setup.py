@@ -11,7 +11,8 @@ setup(
     ext_modules=[
         Extension("afrid._ckernel", ["src/afrid/_ckernel.c"], optional=True,
                   # no trapping math: lets the clamps vectorise (results unchanged); FMA
-                  # contraction as in the numba twin; pthreads for network_recursion
+                  # contraction in the AVX2 build (the baseline build and the numba twin have
+                  # none: docs/dependencies.md); pthreads for network_recursion
                   extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math",
                                       "-ffp-contract=fast", "-pthread", "-Wall"],
                   extra_link_args=["-pthread"]),

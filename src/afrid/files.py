@@ -789,9 +789,9 @@ def _atomic(name: str, size_hint: int = 0):
                 try:
                     os.posix_fallocate(fd, 0, size_hint)
                 except (OSError, AttributeError):  # no such call or not on this filesystem
-                    size_hint = 0
+                    pass
             yield fh
-            if size_hint:
+            if size_hint:  # the written length, whatever the allocation extended
                 fh.flush()
                 os.ftruncate(fd, fh.tell())
             os.fchmod(fh.fileno(), mode)
