@@ -10,8 +10,12 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension("afrid._ckernel", ["src/afrid/_ckernel.c"], optional=True,
-                  # no trapping math: lets the clamps vectorise (results unchanged)
-                  extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math", "-Wall"]),
+                  # no trapping math: lets the clamps vectorise (results unchanged); FMA
+                  # contraction in the AVX2 build (the baseline build and the numba twin have
+                  # none: docs/dependencies.md); pthreads for network_recursion
+                  extra_compile_args=["-O3", "-std=c11", "-fno-trapping-math",
+                                      "-ffp-contract=fast", "-pthread", "-Wall"],
+                  extra_link_args=["-pthread"]),
         # scipy.signal.lfilter's arithmetic to the bit: no fused multiply-adds
         Extension("afrid._clinear", ["src/afrid/_clinear.c"], optional=True,
                   extra_compile_args=["-O2", "-std=c11", "-ffp-contract=off", "-Wall"]),

@@ -3,6 +3,10 @@ them (the numpy path and the per-sample loop of tests/test_simulate.py agree on 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -49,8 +53,47 @@ def test_compiled_kernels_equal_the_numpy_path(net, name, kernel):
         trd = np.ascontiguousarray(simulate.delayed(tr, net.delta))
         kernel(np.ascontiguousarray(ne), trd, np.ascontiguousarray(u),
                *simulate._validity_arrays(pnet), theta, pnet.stacked()[0].shape[1], y)
-        # the same arithmetic up to the order of sums and the exponential (2 ulp)
+        # the same arithmetic up to the order of sums and the exponential (1 ulp)
         np.testing.assert_allclose(y, reference, rtol=1e-12, err_msg=name)
+        if name == "C":  # against the numba twin: the same sums, some fused in AVX2
+            y_numba = np.empty(N)
+            _kernels.path_recursion(np.ascontiguousarray(ne), trd, np.ascontiguousarray(u),
+                                    *simulate._validity_arrays(pnet), theta,
+                                    pnet.stacked()[0].shape[1], y_numba)
+            np.testing.assert_allclose(y, y_numba, rtol=1e-14, err_msg=name)
+
+
+_BIT_FOR_BIT = """
+import sys
+import numpy as np
+from afrid import _ckernel, _kernels, simulate
+from afrid.paper import bench_engine, published_network
+sys.path.insert(0, sys.argv[1])
+from test_kernels import N, _inputs
+assert _ckernel.ISA == "base", _ckernel.ISA
+x = -np.linspace(0, 700, 100_001)
+got = np.empty_like(x)
+_ckernel.exp_nonpositive(x, got)
+np.testing.assert_array_equal(got, _kernels.exp_nonpositive(x))
+for net in (published_network(), bench_engine()):
+    ne, tr, fp = _inputs(N, seed=7)
+    trd = np.ascontiguousarray(simulate.delayed(tr, net.delta))
+    for pnet, u in ((net.air, tr), (net.fuel, fp)):
+        args = (ne, trd, u, *simulate._validity_arrays(pnet), *simulate._theta(pnet))
+        y_c, y_numba = np.empty(N), np.empty(N)
+        _ckernel.path_recursion(*args, y_c)
+        _kernels.path_recursion(*args, y_numba)
+        np.testing.assert_array_equal(y_c, y_numba, err_msg=pnet.path)
+"""
+
+
+def test_the_c_baseline_build_equals_the_numba_twin_bit_for_bit():
+    # the same sums in the same order, IEEE throughout (no multiply-adds in either); the AVX2
+    # build fuses products into multiply-adds, within 1e-14 (the test above)
+    pytest.importorskip("afrid._ckernel")
+    env = {**os.environ, "AFRID_CKERNEL_ISA": "base"}
+    subprocess.run([sys.executable, "-c", _BIT_FOR_BIT, os.path.dirname(__file__)], env=env,
+                   check=True)
 
 
 def test_simulate_uses_the_compiled_kernel_for_long_records():
@@ -60,7 +103,57 @@ def test_simulate_uses_the_compiled_kernel_for_long_records():
     np.testing.assert_allclose(sim.ma_s, _numpy_path(net.air, tr, ne, tr, net.delta), rtol=1e-12)
 
 
-def test_the_kernel_exponential_is_within_two_ulp():
+@pytest.mark.parametrize("net", [published_network(), bench_engine()], ids=["paper", "bench"])
+def test_both_paths_on_two_threads_equal_one_path_at_a_time(net):
+    # network_recursion shares the air path's blend between two threads: bit for bit the
+    # same as path_recursion, run after run (no dependence on which thread did a segment)
+    _ckernel = pytest.importorskip("afrid._ckernel")
+    n = 3 * simulate._PARALLEL_MIN + 777
+    ne, tr, fp = _inputs(n, seed=11)
+    alone = [simulate.simulate_path(p, u, ne, tr, net.delta)
+             for p, u in ((net.air, tr), (net.fuel, fp))]
+    for _ in range(3):
+        sim = simulate.simulate(net, ne, tr, fp)
+        np.testing.assert_array_equal(sim.ma_s, alone[0])
+        np.testing.assert_array_equal(sim.mf_s, alone[1])
+    assert simulate._network_kernel() is _ckernel.network_recursion
+
+
+def test_the_kernel_exponential_is_within_one_ulp():
     x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
     got = _kernels.exp_nonpositive(x)
-    np.testing.assert_allclose(got, np.exp(x), rtol=5e-16, atol=0)
+    np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
+
+
+def test_the_c_exponential_is_within_one_ulp():
+    _ckernel = pytest.importorskip("afrid._ckernel")
+    x = -np.concatenate([np.linspace(0, 700, 200_001), np.geomspace(1e-12, 1.0, 1000)])
+    got = np.empty_like(x)
+    _ckernel.exp_nonpositive(x, got)
+    np.testing.assert_allclose(got, np.exp(x), rtol=2.5e-16, atol=0)
+    np.testing.assert_allclose(got, _kernels.exp_nonpositive(x), rtol=2.5e-16, atol=0)
+
+
+@pytest.mark.parametrize("ny", [1, 6])
+def test_kernels_for_orders_outside_the_specialised_recursions(ny):
+    # consume() keeps the past outputs in registers for ny <= 4 and loops over memory above:
+    # both against the numpy path, on two models blended along a long record
+    from afrid.model import LocalARX, PathNetwork, Validity
+
+    models = tuple(  # stable: real poles inside the unit circle
+        LocalARX(a=np.poly(np.linspace(lo, lo + 0.5, ny))[1:], b=[0.0, 0.3, 0.1], d=1,
+                 u_e=5.0, y_e=2.0 + lo, ne_e=ne_e, tr_e=5.0, op=f"OP{i}", path="air")
+        for i, (lo, ne_e) in enumerate(((0.3, 1000.0), (0.2, 2000.0))))
+    path = PathNetwork(path="air", models=models,
+                       validities=tuple(Validity(ne_e=m.ne_e, tr_e=5.0) for m in models))
+    ne, tr, _ = _inputs(N, seed=3)
+    reference = _numpy_path(path, tr, ne, tr, 2)
+    atol = 1e-12 * np.abs(reference).max()  # the output crosses zero
+    np.testing.assert_allclose(simulate.simulate_path(path, tr, ne, tr, 2), reference,
+                               rtol=1e-12, atol=atol)
+    theta, order = simulate._theta(path)
+    assert order == ny
+    y = np.empty(N)
+    _kernels.path_recursion(ne, np.ascontiguousarray(simulate.delayed(tr, 2)), tr,
+                            *simulate._validity_arrays(path), theta, order, y)
+    np.testing.assert_allclose(y, reference, rtol=1e-12, atol=atol)

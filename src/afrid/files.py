@@ -577,9 +577,18 @@ def write_table(
         The output cannot be written (see :func:`check_output`).
     """
     arrow = _with_meta(frame, path, kind, meta)
-    buf = io.BytesIO()
-    pq.write_table(arrow, buf, **_encoding_options(arrow))
-    write_bytes(buf.getvalue(), path)
+    options = _encoding_options(arrow)
+    st = _stat(str(path)) if str(path) != "-" else None
+    if str(path) == "-" or (st is not None and _is_stream(st)):
+        buf = io.BytesIO()
+        pq.write_table(arrow, buf, **options)
+        write_bytes(buf.getbuffer(), path)
+        return
+    # a regular file: straight into its temporary file (no copy of the whole file in memory),
+    # its blocks reserved for about the size of the data (see _atomic)
+    hint = arrow.nbytes + arrow.nbytes // 64 + 2**20 if arrow.nbytes >= 2**22 else 0
+    with _atomic(str(path), size_hint=hint) as fh:
+        pq.write_table(arrow, fh, **options)
 
 
 def _with_meta(frame: pd.DataFrame | pa.Table, path: str | os.PathLike, kind: str,
@@ -755,9 +764,15 @@ def write_bytes(data: bytes, path: str | os.PathLike) -> None:
 
 
 @contextlib.contextmanager
-def _atomic(name: str):
+def _atomic(name: str, size_hint: int = 0):
     """A binary file to write the content of regular file ``name`` into: a temporary file
-    beside it, renamed into place when the block ends without error, else removed."""
+    beside it, renamed into place when the block ends without error, else removed.
+
+    ``size_hint``: about the bytes to come; the temporary file's blocks are allocated for them
+    first (and the rest released at the end). Renaming over an existing file makes ext4 push
+    a new file's not yet allocated blocks to the disk first, 30 ms per 56 MB on this
+    project's machine; allocated blocks are not pushed.
+    """
     st = _stat(name)
     target = os.path.realpath(name)
     mode = stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask()
@@ -770,7 +785,15 @@ def _atomic(name: str):
     _PENDING.add(tmp)
     try:
         with os.fdopen(fd, "wb") as fh:
+            if size_hint:
+                try:
+                    os.posix_fallocate(fd, 0, size_hint)
+                except (OSError, AttributeError):  # no such call or not on this filesystem
+                    pass
             yield fh
+            if size_hint:  # the written length, whatever the allocation extended
+                fh.flush()
+                os.ftruncate(fd, fh.tell())
             os.fchmod(fh.fileno(), mode)
         os.replace(tmp, target)
     except OSError as exc:

@@ -8,7 +8,9 @@ Records of :data:`COMPILED_MIN` samples or more run one compiled pass per path t
 the log-validities, their exponentials, the blend of every parameter and the total weight and
 the recursion, block by block: the C extension ``afrid._ckernel``, or numba's
 :mod:`afrid._kernels` where the extension was not built (imported then and only then, machine
-code from the on-disk cache). Shorter records run the same arithmetic in numpy and a Python
+code from the on-disk cache). Both paths of a record of :data:`_PARALLEL_MIN` samples or more
+run in one call of the C kernel on two threads, the air path's blend shared between them (with
+numba: one path a thread). Shorter records run the same arithmetic in numpy and a Python
 loop, in chunks of 4096 samples, which costs less than loading a compiled kernel
 (docs/dependencies.md). The choice depends on the record length only, so a record gives the
 same result in every process.
@@ -64,6 +66,16 @@ def _compiled() -> Any:
     return path_recursion
 
 
+def _network_kernel() -> Any:
+    """The C kernel of both paths on two threads, or None where the extension was not built
+    (then the two paths run on two Python threads, one each)."""
+    try:
+        from ._ckernel import network_recursion
+    except ImportError:
+        return None
+    return network_recursion
+
+
 def _log_weights(ne, trd, cn, isn, ct, isa, isb, out, top) -> None:
     """Log validities ``out (nM, m)``, shifted per sample so the largest is 0 (short records;
     :func:`afrid._kernels.path_recursion` does the same for long ones)."""
@@ -87,10 +99,15 @@ def _no_weight(path: PathNetwork, k: int, ne: np.ndarray, trd: np.ndarray) -> Mo
 
 def _finite_output(path: PathNetwork, y: np.ndarray, ne: np.ndarray, trd: np.ndarray
                    ) -> np.ndarray:
-    """``y``, or the ModelError of its first non-finite sample (one pass over the result)."""
-    if np.all(np.isfinite(y)):
+    """``y``, or the ModelError of its first non-finite sample (one pass over the result: a
+    finite sum has no NaN or infinity among its terms)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(y.sum()):
+            return y
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size == 0:  # finite, but the sum overflowed
         return y
-    k = int(np.flatnonzero(~np.isfinite(y))[0])
+    k = int(bad[0])
     lw, top = np.empty((len(path.models), 1)), np.empty(1)
     _log_weights(ne[k:k + 1], trd[k:k + 1], *_validity_arrays(path), lw, top)
     if not np.exp(lw).sum() > 0:  # also NaN: every validity underflowed (or overflowed)
@@ -239,23 +256,13 @@ def simulate_path(
     ne = np.ascontiguousarray(ne, dtype=float)
     tr = np.asarray(tr, dtype=float)
     n = _check_inputs(u=u, ne=ne, tr=tr) if check else u.size
-    unstable = [m for m in path.models if not m.max_pole_modulus < 1.0]
-    if unstable:  # a free run through them diverges (or, a pole at 1, has no steady state)
-        raise ModelError(
-            f"{path.path} path: the local model(s) {', '.join(m.op for m in unstable)} have a "
-            f"pole on or outside the unit circle (largest modulus "
-            f"{max(m.max_pole_modulus for m in unstable):.4g}), a simulation through them "
-            "diverges; refit them or leave them out"
-        )
+    _check_stable(path)
     y = np.empty(n)
     if n == 0:
         return y
     trd = np.ascontiguousarray(delayed(tr, delta))
-    A, B, c = path.stacked()
+    theta, ny = _theta(path)
     nm = len(path.models)
-    # theta[h] = [c, a.., b.., 1]: one blend gives every parameter and the total weight
-    theta = np.ascontiguousarray(np.hstack([c[:, None], A, B, np.ones((nm, 1))]))
-    ny = A.shape[1]
     if weights is None and n >= COMPILED_MIN:
         _compiled()(ne, trd, u, *_validity_arrays(path), theta, ny, y)
         return _finite_output(path, y, ne, trd)
@@ -284,6 +291,42 @@ def simulate_path(
             y0 = float((par[1 + ny:-1].sum() * u[0] + par[0]) / (1.0 + par[1:1 + ny].sum()))
         _blend_recursion(w, theta, ny, u, y, k0, y0, u[0], pbuf, path, ne, trd)
     return _finite_output(path, y, ne, trd)
+
+
+def _check_stable(path: PathNetwork) -> None:
+    unstable = [m for m in path.models if not m.max_pole_modulus < 1.0]
+    if unstable:  # a free run through them diverges (or, a pole at 1, has no steady state)
+        raise ModelError(
+            f"{path.path} path: the local model(s) {', '.join(m.op for m in unstable)} have a "
+            f"pole on or outside the unit circle (largest modulus "
+            f"{max(m.max_pole_modulus for m in unstable):.4g}), a simulation through them "
+            "diverges; refit them or leave them out"
+        )
+
+
+def _theta(path: PathNetwork) -> tuple[np.ndarray, int]:
+    """``theta[h] = [c, a.., b.., 1]`` (one blend gives every parameter and the total weight)
+    and ``ny``."""
+    A, B, c = path.stacked()
+    theta = np.hstack([c[:, None], A, B, np.ones((len(path.models), 1))])
+    return np.ascontiguousarray(theta), A.shape[1]
+
+
+def _simulate_both(kernel: Any, network: Network, ne: np.ndarray, tr: np.ndarray,
+                   fp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both paths of a long record in one call of the C kernel (two threads, the air path's
+    weights and blend shared between them); the same result as :func:`simulate_path` each."""
+    ne = np.ascontiguousarray(ne)
+    trd = np.ascontiguousarray(delayed(tr, network.delta))
+    args, out = [], []
+    for path, u in ((network.air, tr), (network.fuel, fp)):
+        _check_stable(path)
+        y = np.empty(ne.size)
+        args.append((ne, trd, np.ascontiguousarray(u), *_validity_arrays(path), *_theta(path), y))
+        out.append(y)
+    kernel(*args)
+    return (_finite_output(network.air, out[0], ne, trd),
+            _finite_output(network.fuel, out[1], ne, trd))
 
 
 def _validity_arrays(path: PathNetwork) -> tuple[np.ndarray, ...]:
@@ -338,7 +381,11 @@ def simulate(
         path, u = jobs[name]
         return simulate_path(path, u, ne, tr, network.delta, check=False)
 
-    if len(jobs) == 2 and ne.size >= _PARALLEL_MIN:
+    both = len(jobs) == 2 and ne.size >= _PARALLEL_MIN
+    kernel = _network_kernel() if both else None
+    if kernel is not None:
+        out = dict(zip(jobs, _simulate_both(kernel, network, ne, tr, fp), strict=True))
+    elif both:
         # the kernels release the GIL: the two paths are independent, so use two cores
         with ThreadPoolExecutor(max_workers=2) as pool:
             out = dict(zip(jobs, pool.map(run, jobs), strict=True))
@@ -350,8 +397,11 @@ def simulate(
     mf_l = mf if mf is not None else mf_fixed
     lam = None
     if ma_l is not None and mf_l is not None:
-        lam = np.asarray(ma_l, dtype=float) / (network.lth * np.asarray(mf_l, dtype=float))
-        lam = np.broadcast_to(lam, ne.shape).copy()
+        den = network.lth * np.asarray(mf_l, dtype=float)
+        if den.shape == ne.shape and den is not mf_l:  # a new array: divide in place
+            lam = np.divide(np.asarray(ma_l, dtype=float), den, out=den)
+        else:
+            lam = np.broadcast_to(np.asarray(ma_l, dtype=float) / den, ne.shape).copy()
     return Simulation(ma_s=ma, mf_s=mf, lambda_s=lam)
 
 
@@ -381,17 +431,19 @@ def simulate_table(network: Network, table: Table | ArrowTable) -> Any:
     keys = None
     if "op" in table.columns and "path" in table.columns:
         keys = np.char.add(np.char.add(table.strings("op"), "/"), table.strings("path"))
-    out = {name: np.full(n, np.nan) for name in ("ma_s", "mf_s", "lambda_s")}
+    names = ("ma_s", "mf_s", "lambda_s")
+    out: dict[str, np.ndarray] = {}
     for key, rows in experiment_rows_of_keys(keys):
         where = table.source if key is None else f"{table.source} ({key})"
         part = {c: (v if rows is None else v[rows]) for c, v in cols.items()}
         check_sample_time(time_step(part["time"], where), network.sample_time, where)
         sim = simulate(network, part["ne"], part["tr"], part["fp"], check=False)
-        for name, target in out.items():
+        for name in names:
             value = getattr(sim, name)
             if value is not None:
-                if rows is None:
+                if rows is None:  # one experiment: the result is the column
                     out[name] = value
                 else:
-                    target[rows] = value
-    return table.with_columns(out)
+                    out.setdefault(name, np.full(n, np.nan))[rows] = value
+    return table.with_columns({name: out[name] if name in out else np.full(n, np.nan)
+                               for name in names})
