@@ -145,13 +145,21 @@ def time_step(time: Any, source: str, *, rtol: float = RTOL) -> float:
     t = np.asarray(time, dtype=float)
     if t.size < 2:
         raise DataError(f"{source}: column 'time' needs at least 2 samples, got {t.size}")
+    # a valid axis in one pass over its intervals (min and max; NaN or inf fails them): the
+    # checks below then only run to name what is wrong (1e6 rows: 3 ms instead of 15)
+    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: named below
+        dt = np.diff(t)
+        step = float((t[-1] - t[0]) / (t.size - 1))
+    tol = rtol * step + 1e-12 * max(1.0, abs(float(t[0])), abs(float(t[-1])))
+    lo, hi = float(dt.min()), float(dt.max())
+    if lo > 0.0 and hi - step <= tol and step - lo <= tol:
+        return step
     bad = ~np.isfinite(t)
     if bad.any():
         raise DataError(
             f"{source}: column 'time' has NaN or infinite values (first at row "
             f"{int(np.flatnonzero(bad)[0])}); time stamps cannot be repaired, cut the log"
         )
-    dt = np.diff(t)
     nonpos = dt <= 0
     if nonpos.any():
         i = int(np.flatnonzero(nonpos)[0])
@@ -162,8 +170,6 @@ def time_step(time: Any, source: str, *, rtol: float = RTOL) -> float:
             "'op' and 'path' columns"
         )
     # the mean step of a uniform axis is its step; the median (for the message) only on error
-    step = float((t[-1] - t[0]) / (t.size - 1))
-    tol = rtol * step + 1e-12 * max(1.0, abs(float(t[0])), abs(float(t[-1])))
     dev = np.abs(dt - step)
     if dev.max() > tol:
         median = float(np.median(dt))
