@@ -20,19 +20,57 @@ from matplotlib.figure import Figure
 from .model import Network, PathNetwork
 
 __all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation",
-           "plot_psd", "network_figures", "save_figure", "DPI"]
+           "plot_psd", "network_figures", "save_figure", "fixed_layout", "DPI", "PNG_COMPRESSION"]
 
 _UNITS = {"air": ("tr [%]", "ma [g/cyl]"), "fuel": ("fp [ms]", "mf [g/cyl]")}
 DPI = 110
+# zlib level of the PNG writer: 1 encodes a 9-panel figure 4x faster than the default 6 for
+# files about 15 % larger; the pixels are the same
+PNG_COMPRESSION = 1
 
 
 def save_figure(fig: Figure, path: str | os.PathLike) -> None:
-    """Write ``fig`` as PNG to ``path`` atomically (a failed run leaves no partial file)."""
+    """Write ``fig`` as PNG to ``path`` atomically (a failed run leaves no partial file).
+
+    One draw: a figure whose layout is already done (``tight_layout``, :func:`fixed_layout`)
+    is not laid out again (matplotlib would draw it once more, without rendering, first).
+    """
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+
     from .files import write_bytes
 
+    if isinstance(fig.get_layout_engine(), PlaceHolderLayoutEngine):
+        fig.set_layout_engine(None)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     write_bytes(buf.getvalue(), path)
+
+
+def fixed_layout(fig: Figure, *, left: float, right: float, bottom: float, top: float,
+                 wspace: float = 0.0, hspace: float = 0.0) -> None:
+    """Place a figure's grid of axes with margins and gaps in inches.
+
+    The cheap alternative to ``tight_layout`` for the many-panel figures, whose layout pass
+    measures every tick label of every panel (as long as the drawing itself): the margins
+    are set for the labels each figure draws (font sizes and tick label widths known).
+    """
+    w, h = fig.get_size_inches()
+    gs = fig.axes[0].get_subplotspec().get_gridspec() if fig.axes else None
+    rows, cols = gs.get_geometry() if gs is not None else (1, 1)
+    ax_w = (w - left - right - (cols - 1) * wspace) / cols
+    ax_h = (h - bottom - top - (rows - 1) * hspace) / rows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        wspace=wspace / ax_w, hspace=hspace / ax_h)
+
+
+def _few_ticks(ax, x: int = 5, y: int = 4) -> None:
+    """At most ``x`` + 1 and ``y`` + 1 round ticks on a small panel (matplotlib's default
+    puts up to 9): every tick is a label, a grid line and two marks to build and draw, the
+    largest cost of a many-panel figure."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(x, steps=[1, 2, 5, 10]))
+    ax.yaxis.set_major_locator(MaxNLocator(y, steps=[1, 2, 2.5, 5, 10]))
 
 
 def plot_step_responses(path: PathNetwork, seconds: float = 3.5) -> Figure:
@@ -67,11 +105,12 @@ def plot_weights(path: PathNetwork) -> Figure:
     fig = Figure(figsize=(3.4 * cols, 2.8 * rows))
     axes = fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)
     levels = np.linspace(0, 1, 11)
+    _few_ticks(axes[0, 0], x=4, y=5)  # the panels share the locators
     for h, (ax, m) in enumerate(zip(axes.flat, path.models, strict=False)):
         cs = ax.contourf(NE, TR, W[..., h], levels=levels, cmap="viridis")
         ax.plot(ne_c, tr_c, "w.", ms=4)
         ax.plot(m.ne_e, m.tr_e, "r*", ms=9)
-        ax.set_title(m.op, fontsize=9)
+        ax.set_title(m.op, fontsize=9, y=1.0)  # y given: no search for tick labels above
         ax.tick_params(labelsize=7)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
@@ -108,7 +147,8 @@ def plot_scenario(frame: pd.DataFrame, title: str = "",
     np.atleast_1d(axes)[-1].set_xlabel("time [s]")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, left=0.9, right=0.15, bottom=0.5, top=0.5 if title else 0.2,
+                 hspace=0.35)
     return fig
 
 
@@ -125,16 +165,18 @@ def plot_validation(results: Sequence[tuple[str, pd.DataFrame, dict]], title: st
     for ax, (key, frame, metrics) in zip(axes.flat, results, strict=False):
         ax.plot(frame["time"], frame["lambda"], lw=0.8, label="measured")
         ax.plot(frame["time"], frame["lambda_s"], lw=0.8, label="simulated")
-        ax.set_title(f"{key}: fit {metrics['fit_percent']:.1f} %", fontsize=9)
+        # y given: no search for tick labels above the panel (there are none) at every draw
+        ax.set_title(f"{key}: fit {metrics['fit_percent']:.1f} %", fontsize=9, y=1.0)
         ax.set_xlabel("time [s]", fontsize=7)
         ax.set_ylabel("lambda [-]", fontsize=7)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
+        _few_ticks(ax)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
+    fixed_layout(fig, left=0.6, right=0.15, bottom=0.45, top=0.75, wspace=0.65, hspace=0.75)
     return fig
 
 
