@@ -4,6 +4,12 @@
 #   fit (18 local models: 9 operating points x 2 paths) -> assemble (global and local
 #   offsets) -> validate on the separate validation experiments -> inspect -> report
 #
+# The commands that do not need each other's outputs run side by side on JOBS > 1: the air
+# and the fuel path's fits, the two assemblies, then the two validations, inspect and the
+# scenarios, two at a time; each is one process (a pool's workers would import everything
+# again for about a second of work each). Their stderr goes to a log each, shown in the
+# campaign's order once they are done.
+#
 # With FROM_RAW=1 the data stage runs first: design-prbs -> synth -> preprocess for every
 # experiment (cli/make_sample_data.sh), into $OUT/data instead of the bundled sample_data/.
 #
@@ -26,41 +32,72 @@ fi
 OPS=${OPS:-"OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"}
 n_ops=$(echo $OPS | wc -w)
 
-echo "== fit: $((2 * n_ops)) local models in one batch ($JOBS processes), structure by free-run" \
-    "simulation SSR" >&2
-files=()
-for op in $OPS; do for path in air fuel; do files+=("$DATA/estimation/$op-$path.parquet"); done; done
-if ! afrid fit "${files[@]}" --op "$(echo $OPS | tr ' ' ',')" --path all --jobs "$JOBS" \
-    --candidates "$OUT/candidates" -o "$OUT/models" 2> "$OUT/models/fit.log"; then
-    cat "$OUT/models/fit.log" >&2
-    exit 1
-fi
+logs=$(mktemp -d)
+trap 'rm -rf "$logs"' EXIT
+run() {  # run NAME CMD...: CMD's stderr into the log NAME, shown at once if CMD fails
+    local name=$1; shift
+    "$@" 2> "$logs/$name" || { cat "$logs/$name" >&2; return 1; }
+}
+side_by_side() {  # side_by_side SNIPPET...: shell snippets at the same time (JOBS=1: in turn)
+    local snippet pids=() pid failed=0
+    if [ "$JOBS" -le 1 ]; then
+        for snippet in "$@"; do eval "$snippet"; done
+        return
+    fi
+    for snippet in "$@"; do (eval "$snippet") & pids+=($!); done
+    for pid in "${pids[@]}"; do wait "$pid" || failed=1; done
+    [ "$failed" = 0 ] || exit 1
+}
+show() { local name; for name in "$@"; do cat "$logs/$name" >&2; done; }
+
+fit_jobs=$(( JOBS > 2 ? JOBS / 2 : 1 ))  # processes per path's batch
+fit_path() {  # fit_path PATH: the batch of one path, its log fit-PATH
+    local path=$1 op files=()
+    for op in $OPS; do files+=("$DATA/estimation/$op-$path.parquet"); done
+    run "fit-$path" afrid fit "${files[@]}" --op "$(echo $OPS | tr ' ' ',')" --path "$path" \
+        --jobs "$fit_jobs" --candidates "$OUT/candidates" -o "$OUT/models"
+}
+echo "== fit: $((2 * n_ops)) local models, a batch per path ($fit_jobs process(es) each)," \
+    "structure by free-run simulation SSR" >&2
+side_by_side 'fit_path air' 'fit_path fuel'
+show fit-air fit-fuel 2> "$OUT/models/fit.log"
 grep -E '^-> ' "$OUT/models/fit.log" | sed 's/^/   /' >&2
 
 models=()
 for op in $OPS; do for path in air fuel; do models+=("$OUT/models/$op-$path.parquet"); done; done
 
 echo "== assemble: fuel path OP1, OP4, OP9 (as the paper), both offset modes" >&2
-afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets global -o "$OUT/network.parquet"
-afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 --offsets local \
-    -o "$OUT/network-local.parquet"
+side_by_side \
+    'run assemble-global afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 \
+        --offsets global -o "$OUT/network.parquet"' \
+    'run assemble-local afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 \
+        --offsets local -o "$OUT/network-local.parquet"'
+show assemble-global assemble-local
+
+# validation, inspection and the scenarios: two chains of about the same length
+side_by_side \
+    'run validate-global afrid validate --model "$OUT/network.parquet" \
+        "$DATA"/validation/*.parquet -o "$OUT/metrics-global.parquet" \
+        --plot "$OUT/plots/global" &&
+     run inspect afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network"' \
+    'run validate-local afrid validate --model "$OUT/network-local.parquet" \
+        "$DATA"/validation/*.parquet -o "$OUT/metrics-local.parquet" \
+        --plot "$OUT/plots/local" &&
+     for sc in fig13 fig14; do
+         run "scenario-$sc" afrid scenario "$sc" --model "$OUT/network.parquet" \
+             --compare paper --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet" ||
+             exit 1
+     done'
 
 echo "== validate on the separate validation experiments" >&2
-afrid validate --model "$OUT/network.parquet" "$DATA"/validation/*.parquet --jobs "$JOBS" \
-    -o "$OUT/metrics-global.parquet" --plot "$OUT/plots/global"
-afrid validate --model "$OUT/network-local.parquet" "$DATA"/validation/*.parquet \
-    --jobs "$JOBS" -o "$OUT/metrics-local.parquet" --plot "$OUT/plots/local" 2>/dev/null
+show validate-global
 echo "   local offsets: metrics $OUT/metrics-local.parquet, plots $OUT/plots/local/" >&2
 
 echo "== inspect the identified network; the paper's scenarios (Fig. 13 / 14) through it" >&2
-afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network" 2> "$OUT/network.txt"
+cp "$logs/inspect" "$OUT/network.txt"
 echo "   local models: $OUT/network.txt; $(grep -c '^wrote' "$OUT/network.txt") figures in" \
     "$OUT/plots/network/" >&2
-for sc in fig13 fig14; do
-    afrid scenario "$sc" --model "$OUT/network.parquet" --compare paper \
-        --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet" 2>&1 |
-        sed 's/^/   /' >&2
-done
+show scenario-fig13 scenario-fig14 2>&1 | sed 's/^/   /' >&2
 
 elapsed=$(python3 -c "import time; print(f'{time.time() - $start:.1f}')")
 echo "== report" >&2
