@@ -74,20 +74,46 @@ side_by_side \
         --offsets local -o "$OUT/network-local.parquet"'
 show assemble-global assemble-local
 
-# validation, inspection and the scenarios: two chains of about the same length
+# the two validations, then inspect beside the scenarios and the report (the report needs
+# both validations' metrics, nothing of inspect's or the scenarios')
 side_by_side \
     'run validate-global afrid validate --model "$OUT/network.parquet" \
         "$DATA"/validation/*.parquet -o "$OUT/metrics-global.parquet" \
-        --plot "$OUT/plots/global" &&
-     run inspect afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network"' \
+        --plot "$OUT/plots/global"' \
     'run validate-local afrid validate --model "$OUT/network-local.parquet" \
         "$DATA"/validation/*.parquet -o "$OUT/metrics-local.parquet" \
-        --plot "$OUT/plots/local" &&
-     for sc in fig13 fig14; do
-         run "scenario-$sc" afrid scenario "$sc" --model "$OUT/network.parquet" \
-             --compare paper --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet" ||
-             exit 1
-     done'
+        --plot "$OUT/plots/local"'
+
+# The report's note gives the time to the last plot; the report may be written before that
+# (beside inspect), so the note holds a placeholder the time replaces once all is done.
+placeholder=@ELAPSED@
+report() {
+    run report afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
+        --metrics-local "$OUT/metrics-local.parquet" \
+        --note "Data: \`$DATA\` (estimation and validation experiments of the virtual bench, the published model with all nine fuel models as the engine). Fit, assembly, validation and plots took $placeholder s." \
+        --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
+        --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
+        --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
+        --figure plots/network/air-steps-bands.png --figure plots/network/fuel-steps-bands.png \
+        --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
+        --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
+        -o "$OUT/report.md"
+}
+scenarios() {
+    local sc
+    for sc in fig13 fig14; do
+        run "scenario-$sc" afrid scenario "$sc" --model "$OUT/network.parquet" \
+            --compare paper --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet"
+    done
+}
+plotted() { date +%s.%N > "$logs/plotted-$1"; }  # plotted NAME: a chain's plots are done
+side_by_side \
+    'run inspect afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network" &&
+     plotted inspect' \
+    'scenarios && plotted scenarios && report'
+elapsed=$(python3 -c "print(f'{max($(cat "$logs"/plotted-* | paste -sd,)) - $start:.1f}')")
+sed "s/$placeholder/$elapsed/" "$OUT/report.md" > "$OUT/report.md.part"
+mv "$OUT/report.md.part" "$OUT/report.md"
 
 echo "== validate on the separate validation experiments" >&2
 show validate-global
@@ -99,16 +125,6 @@ echo "   local models: $OUT/network.txt; $(grep -c '^wrote' "$OUT/network.txt") 
     "$OUT/plots/network/" >&2
 show scenario-fig13 scenario-fig14 2>&1 | sed 's/^/   /' >&2
 
-elapsed=$(python3 -c "import time; print(f'{time.time() - $start:.1f}')")
 echo "== report" >&2
-afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
-    --metrics-local "$OUT/metrics-local.parquet" \
-    --note "Data: \`$DATA\` (estimation and validation experiments of the virtual bench, the published model with all nine fuel models as the engine). Fit, assembly, validation and plots took ${elapsed} s." \
-    --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
-    --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
-    --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
-    --figure plots/network/air-steps-bands.png --figure plots/network/fuel-steps-bands.png \
-    --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
-    --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
-    -o "$OUT/report.md"
+show report
 echo "campaign: report $OUT/report.md, plots in $OUT/plots/ (${elapsed} s to the report)" >&2
