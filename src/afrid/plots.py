@@ -12,12 +12,15 @@ from __future__ import annotations
 import io
 import os
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 from matplotlib.figure import Figure
 
 from .model import Network, PathNetwork
+
+if TYPE_CHECKING:  # the frames come from the caller: drawing does not import pandas
+    import pandas as pd
 
 __all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation",
            "plot_psd", "network_figures", "save_figure", "fixed_layout", "DPI", "PNG_COMPRESSION"]
