@@ -19,8 +19,13 @@ from matplotlib.figure import Figure
 
 from .model import Network, PathNetwork
 
-if TYPE_CHECKING:  # the frames come from the caller: drawing does not import pandas
+if TYPE_CHECKING:  # the tables come from the caller: drawing imports neither
+    from collections.abc import Mapping
+
     import pandas as pd
+    import pyarrow as pa
+
+    Columns = pd.DataFrame | pa.Table | Mapping[str, np.ndarray]
 
 __all__ = ["plot_step_responses", "plot_weights", "plot_scenario", "plot_validation",
            "plot_psd", "network_figures", "save_figure", "fixed_layout", "DPI", "PNG_COMPRESSION"]
@@ -126,14 +131,16 @@ def plot_weights(path: PathNetwork) -> Figure:
     return fig
 
 
-def plot_scenario(frame: pd.DataFrame, title: str = "",
-                  reference: pd.DataFrame | None = None, labels: tuple[str, str] = ("", "")
-                  ) -> Figure:
+def plot_scenario(frame: Columns, title: str = "", reference: Columns | None = None,
+                  labels: tuple[str, str] = ("", "")) -> Figure:
     """Inputs and simulated outputs of a scenario (as the paper's Fig. 13 / 14).
 
-    ``reference`` (the same scenario through another model) is drawn dashed over the outputs;
-    ``labels`` name the two models in the legend.
+    ``frame`` and ``reference`` are tables of columns: a pandas DataFrame, a pyarrow Table or
+    a mapping of names to 1-D arrays. ``reference`` (the same scenario through another model)
+    is drawn dashed over the outputs; ``labels`` name the two models in the legend.
     """
+    frame = _columns(frame)
+    reference = None if reference is None else _columns(reference)
     cols = [c for c in ("ne", "tr", "fp", "ma_s", "mf_s", "lambda_s") if c in frame]
     fig = Figure(figsize=(8, 1.6 * len(cols)))
     axes = fig.subplots(len(cols), 1, sharex=True)
@@ -153,6 +160,14 @@ def plot_scenario(frame: pd.DataFrame, title: str = "",
     fixed_layout(fig, left=0.9, right=0.15, bottom=0.5, top=0.5 if title else 0.2,
                  hspace=0.35)
     return fig
+
+
+def _columns(table: Columns) -> dict[str, np.ndarray]:
+    """The columns of a DataFrame, a pyarrow Table or a mapping, as numpy arrays by name."""
+    names = getattr(table, "column_names", None)  # pyarrow
+    if names is not None:
+        return {n: table.column(n).to_numpy() for n in names}
+    return {n: np.asarray(table[n]) for n in table.keys()}
 
 
 def plot_validation(results: Sequence[tuple[str, pd.DataFrame, dict]], title: str) -> Figure:
