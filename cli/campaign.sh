@@ -4,11 +4,11 @@
 #   fit (18 local models: 9 operating points x 2 paths) -> assemble (global and local
 #   offsets) -> validate on the separate validation experiments -> inspect -> report
 #
-# The commands that do not need each other's outputs run side by side on JOBS > 1: the air
-# and the fuel path's fits, the two assemblies, then the two validations, inspect and the
-# scenarios, two at a time; each is one process (a pool's workers would import everything
-# again for about a second of work each). Their stderr goes to a log each, shown in the
-# campaign's order once they are done.
+# The commands that do not need each other's outputs run side by side, JOBS at a time: the
+# air and the fuel path's fits, the two assemblies, then the two validations, inspect, the
+# scenarios and the report (which needs the validations only). Each is one process (a
+# pool's workers would import everything again for about a second of work each). Their
+# stderr goes to a log each, shown in the campaign's order once all are done.
 #
 # With FROM_RAW=1 the data stage runs first: design-prbs -> synth -> preprocess for every
 # experiment (cli/make_sample_data.sh), into $OUT/data instead of the bundled sample_data/.
@@ -31,35 +31,42 @@ fi
 
 OPS=${OPS:-"OP1 OP2 OP3 OP4 OP5 OP6 OP7 OP8 OP9"}
 n_ops=$(echo $OPS | wc -w)
+validations=()
 
 logs=$(mktemp -d)
 trap 'rm -rf "$logs"' EXIT
-run() {  # run NAME CMD...: CMD's stderr into the log NAME, shown at once if CMD fails
+
+# JOBS slots: a token each in a pipe; a command takes one to start and gives it back at its end
+mkfifo "$logs/slots"
+exec 3<> "$logs/slots"
+for ((i = 0; i < JOBS; i++)); do echo >&3; done
+launch() {  # launch NAME CMD...: CMD in the background once a slot is free, stderr to the log
     local name=$1; shift
-    "$@" 2> "$logs/$name" || { cat "$logs/$name" >&2; return 1; }
+    read -r -u 3
+    if [ -e "$logs/failed" ]; then echo >&3; return 0; fi  # a command failed: start no more
+    (
+        set +e
+        "$@" 2> "$logs/$name" 3>&-
+        rc=$?
+        date +%s.%N > "$logs/$name.end"
+        if [ "$rc" != 0 ]; then cat "$logs/$name" >&2; touch "$logs/failed"; fi
+        echo >&3
+        exit "$rc"
+    ) &
 }
-side_by_side() {  # side_by_side SNIPPET...: shell snippets at the same time (JOBS=1: in turn)
-    local snippet pids=() pid failed=0
-    if [ "$JOBS" -le 1 ]; then
-        for snippet in "$@"; do eval "$snippet"; done
-        return
-    fi
-    for snippet in "$@"; do (eval "$snippet") & pids+=($!); done
-    for pid in "${pids[@]}"; do wait "$pid" || failed=1; done
-    [ "$failed" = 0 ] || exit 1
-}
+check() { if [ -e "$logs/failed" ]; then wait; exit 1; fi; }  # a command failed: stop
 show() { local name; for name in "$@"; do cat "$logs/$name" >&2; done; }
 
-fit_jobs=$(( JOBS > 2 ? JOBS / 2 : 1 ))  # processes per path's batch
-fit_path() {  # fit_path PATH: the batch of one path, its log fit-PATH
-    local path=$1 op files=()
-    for op in $OPS; do files+=("$DATA/estimation/$op-$path.parquet"); done
-    run "fit-$path" afrid fit "${files[@]}" --op "$(echo $OPS | tr ' ' ',')" --path "$path" \
-        --jobs "$fit_jobs" --candidates "$OUT/candidates" -o "$OUT/models"
-}
+fit_jobs=$(( JOBS > 2 ? JOBS / 2 : 1 ))  # processes in each path's batch
 echo "== fit: $((2 * n_ops)) local models, a batch per path ($fit_jobs process(es) each)," \
     "structure by free-run simulation SSR" >&2
-side_by_side 'fit_path air' 'fit_path fuel'
+for path in air fuel; do
+    files=()
+    for op in $OPS; do files+=("$DATA/estimation/$op-$path.parquet"); done
+    launch "fit-$path" afrid fit "${files[@]}" --op "$(echo $OPS | tr ' ' ',')" \
+        --path "$path" --jobs "$fit_jobs" --candidates "$OUT/candidates" -o "$OUT/models"
+done
+wait; check
 show fit-air fit-fuel 2> "$OUT/models/fit.log"
 grep -E '^-> ' "$OUT/models/fit.log" | sed 's/^/   /' >&2
 
@@ -67,51 +74,45 @@ models=()
 for op in $OPS; do for path in air fuel; do models+=("$OUT/models/$op-$path.parquet"); done; done
 
 echo "== assemble: fuel path OP1, OP4, OP9 (as the paper), both offset modes" >&2
-side_by_side \
-    'run assemble-global afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 \
-        --offsets global -o "$OUT/network.parquet"' \
-    'run assemble-local afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 \
-        --offsets local -o "$OUT/network-local.parquet"'
+for offsets in global local; do
+    net=network$([ "$offsets" = global ] || echo "-$offsets")
+    launch "assemble-$offsets" afrid assemble "${models[@]}" --fuel-ops OP1,OP4,OP9 \
+        --offsets "$offsets" -o "$OUT/$net.parquet"
+done
+wait; check
 show assemble-global assemble-local
 
-# the two validations, then inspect beside the scenarios and the report (the report needs
-# both validations' metrics, nothing of inspect's or the scenarios')
-side_by_side \
-    'run validate-global afrid validate --model "$OUT/network.parquet" \
-        "$DATA"/validation/*.parquet -o "$OUT/metrics-global.parquet" \
-        --plot "$OUT/plots/global"' \
-    'run validate-local afrid validate --model "$OUT/network-local.parquet" \
-        "$DATA"/validation/*.parquet -o "$OUT/metrics-local.parquet" \
-        --plot "$OUT/plots/local"'
-
-# The report's note gives the time to the last plot; the report may be written before that
-# (beside inspect), so the note holds a placeholder the time replaces once all is done.
+# the longest first: the validations, inspect; then the report (once both validations are
+# done) and the scenarios
+for offsets in global local; do
+    net=network$([ "$offsets" = global ] || echo "-$offsets")
+    launch "validate-$offsets" afrid validate --model "$OUT/$net.parquet" \
+        "$DATA"/validation/*.parquet -o "$OUT/metrics-$offsets.parquet" \
+        --plot "$OUT/plots/$offsets"
+    validations+=($!)
+done
+launch inspect afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network"
+wait "${validations[@]}" || true; check
+# The report's note gives the time to the last plot; the report may be written before that,
+# so the note holds a placeholder the time replaces once all is done.
 placeholder=@ELAPSED@
-report() {
-    run report afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
-        --metrics-local "$OUT/metrics-local.parquet" \
-        --note "Data: \`$DATA\` (estimation and validation experiments of the virtual bench, the published model with all nine fuel models as the engine). Fit, assembly, validation and plots took $placeholder s." \
-        --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
-        --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
-        --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
-        --figure plots/network/air-steps-bands.png --figure plots/network/fuel-steps-bands.png \
-        --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
-        --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
-        -o "$OUT/report.md"
-}
-scenarios() {
-    local sc
-    for sc in fig13 fig14; do
-        run "scenario-$sc" afrid scenario "$sc" --model "$OUT/network.parquet" \
-            --compare paper --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet"
-    done
-}
-plotted() { date +%s.%N > "$logs/plotted-$1"; }  # plotted NAME: a chain's plots are done
-side_by_side \
-    'run inspect afrid inspect --model "$OUT/network.parquet" --plot "$OUT/plots/network" &&
-     plotted inspect' \
-    'scenarios && plotted scenarios && report'
-elapsed=$(python3 -c "print(f'{max($(cat "$logs"/plotted-* | paste -sd,)) - $start:.1f}')")
+launch report afrid report "${models[@]}" --metrics "$OUT/metrics-global.parquet" \
+    --metrics-local "$OUT/metrics-local.parquet" \
+    --note "Data: \`$DATA\` (estimation and validation experiments of the virtual bench, the published model with all nine fuel models as the engine). Fit, assembly, validation and plots took $placeholder s." \
+    --figure plots/global/validation-air.png --figure plots/global/validation-fuel.png \
+    --figure plots/local/validation-air.png --figure plots/local/validation-fuel.png \
+    --figure plots/network/air-steps.png --figure plots/network/fuel-steps.png \
+    --figure plots/network/air-steps-bands.png --figure plots/network/fuel-steps-bands.png \
+    --figure plots/network/air-weights.png --figure plots/network/fuel-weights.png \
+    --figure plots/identified/fig13.png --figure plots/identified/fig14.png \
+    -o "$OUT/report.md"
+for sc in fig13 fig14; do
+    launch "scenario-$sc" afrid scenario "$sc" --model "$OUT/network.parquet" \
+        --compare paper --plot "$OUT/plots/identified" -o "$OUT/$sc-identified.parquet"
+done
+wait; check
+ends=$(cat "$logs"/{fit-*,assemble-*,validate-*,inspect,scenario-*}.end | paste -sd, -)
+elapsed=$(python3 -c "print(f'{max($ends) - $start:.1f}')")
 sed "s/$placeholder/$elapsed/" "$OUT/report.md" > "$OUT/report.md.part"
 mv "$OUT/report.md.part" "$OUT/report.md"
 
