@@ -17,6 +17,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "sample_data"
 
+try:  # the compiled IIR filter; without it (no C compiler at install) scipy.signal's is used
+    import afrid._clinear  # noqa: F401
+except ImportError:  # pragma: no cover - the machines here have a compiler
+    pytestmark = pytest.mark.skip(reason="afrid._clinear not built: the fit uses scipy.signal")
+
 _RUN = """
 import sys
 from afrid.cli import main
