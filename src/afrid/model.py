@@ -11,6 +11,7 @@ offset of paper Eq. 10, ``c = y_e (1 + sum a) - u_e sum b``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -165,8 +166,10 @@ class LocalARX:
         """Roots of A(z) = z^ny + a_1 z^(ny-1) + ... + a_ny."""
         return np.roots(np.concatenate(([1.0], self.a)))
 
-    @property
+    @functools.cached_property
     def max_pole_modulus(self) -> float:
+        """Largest pole modulus (computed once: the coefficients are read-only; every long
+        simulation checks it, 1.2 ms for the published network's 12 models)."""
         return float(np.max(np.abs(self.poles)))
 
     @property
