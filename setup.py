@@ -10,6 +10,7 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension("afrid._ckernel", ["src/afrid/_ckernel.c"], optional=True,
+                  depends=["src/afrid/_cbuffer.h"],
                   # no trapping math: lets the clamps vectorise (results unchanged); FMA
                   # contraction in the AVX2 build (the baseline build and the numba twin have
                   # none: docs/dependencies.md); pthreads for network_recursion
@@ -18,6 +19,7 @@ setup(
                   extra_link_args=["-pthread"]),
         # scipy.signal.lfilter's arithmetic to the bit: no fused multiply-adds
         Extension("afrid._clinear", ["src/afrid/_clinear.c"], optional=True,
+                  depends=["src/afrid/_cbuffer.h"],
                   extra_compile_args=["-O2", "-std=c11", "-ffp-contract=off", "-Wall"]),
     ],
 )

@@ -24,8 +24,7 @@
  * multiply-adds (-ffp-contract=fast); the baseline has none, and equals the numba twin (which
  * does not fuse either) bit for bit.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_cbuffer.h" /* Python.h, get() */
 #include <pthread.h>
 #include <stdint.h>
 #include <math.h>
@@ -440,19 +439,6 @@ VARIANT(base, )
 
 static int use_avx2 = 0;
 
-static int
-get(PyObject *obj, Py_buffer *view, int writable, const char *name)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return -1;
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float64 array", name);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
 
 /* One path's arguments (ne, trd, u, cn, isn, ct, isa, isb, theta, ny, y) into p; b holds the
  * buffers, *got how many were taken (release them whatever the result). */

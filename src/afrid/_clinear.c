@@ -15,23 +15,8 @@
  * needed to build; the Python side (afrid/numerics.py) pads b and a to one length and checks
  * the sizes. The GIL is released during the loop.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-#include <string.h>
+#include "_cbuffer.h"
 
-static int
-get(PyObject *obj, Py_buffer *view, int writable, const char *name)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0)
-        return -1;
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float64 array", name);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
 
 static void
 filt(const double *b, const double *a, const double *x, double *y, double *z, Py_ssize_t n,
