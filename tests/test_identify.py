@@ -333,10 +333,10 @@ def test_film_fuel_path_reads_the_cars_film(steady_film_log):
     assert q["film_tau_s"] == pytest.approx(tau_true, rel=0.20)
     assert abs(q["film_tau_s"] - tau_true) < 1.96 * q["film_tau_std_s"]
     assert 0.2 < q["film_delay_s"] < 0.3  # 2-3 samples
-    from afrid.inspect import model_sensor_tau
+    from afrid.control.film import film_sensor_tau
 
-    assert model_sensor_tau(m) == 0.1 and model_sensor_tau(m, 0.05) == 0.05  # inspect, design
-    back = fit_film(m, sensor_tau=model_sensor_tau(m))
+    assert film_sensor_tau(m) == 0.1 and film_sensor_tau(m, 0.05) == 0.05  # inspect, design
+    back = fit_film(m, sensor_tau=film_sensor_tau(m))
     assert back.film.x == pytest.approx(q["film_x"], abs=1e-4)
     assert back.film.tau == pytest.approx(q["film_tau_s"], rel=1e-4)
     # the full covariance travels with the model: control.film's intervals from it

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .control.film import fit_film, fit_manifold
+from .control.film import film_sensor_tau, fit_film, fit_manifold
 from .errors import ModelError
 from .model import LocalARX, Network
 from .uncertainty import DEFAULT_LEVEL, gain_band, time_constant_band
@@ -31,22 +31,12 @@ PHYSICAL_COLUMNS = ("x_film", "x_film_std", "tau_film_s", "tau_film_std_s", "del
                     "sensor_tau_s", "film_rms_percent", "manifold_tau_s")
 
 
-def model_sensor_tau(m: LocalARX, sensor_tau: float | None = None) -> float | None:
-    """The sensor lag a fuel model's film fit keeps: ``sensor_tau`` if given, else the one the
-    model was identified with (``afrid identify --fuel-model film`` stores it as
-    ``film_sensor_tau_s``), else ``None`` (fitted)."""
-    if sensor_tau is not None:
-        return sensor_tau
-    own = m.quality.get("film_sensor_tau_s")
-    return float(own) if own is not None else None
-
-
 def _physical(m: LocalARX, sensor_tau: float | None = None) -> dict[str, float]:
     out = dict.fromkeys(PHYSICAL_COLUMNS, np.nan)
     if not m.is_stable:
         return out
     if m.path == "fuel":
-        fit = fit_film(m, sensor_tau=model_sensor_tau(m, sensor_tau))
+        fit = fit_film(m, sensor_tau=film_sensor_tau(m, sensor_tau))
         out.update(x_film=fit.film.x, x_film_std=fit.x_std, tau_film_s=fit.film.tau,
                    tau_film_std_s=fit.tau_std, delay_s=fit.film.delay_s,
                    sensor_tau_s=fit.film.sensor_tau, film_rms_percent=fit.rms_percent)
@@ -69,7 +59,7 @@ def local_model_summary(network: Network, *, level: float = DEFAULT_LEVEL,
     """One row per local model: structure, static gain, poles, time constant, stability, and
     the ``level`` confidence bands of gain and time constant (delta method,
     :mod:`afrid.uncertainty`; ``level`` in column ``band_level``); per fuel model its film
-    (``sensor_tau``: the lag the film fit keeps, :func:`model_sensor_tau`)."""
+    (``sensor_tau``: the lag the film fit keeps, :func:`afrid.control.film.film_sensor_tau`)."""
     import pandas as pd
 
     return pd.DataFrame(summary_rows(network, level=level, sensor_tau=sensor_tau))

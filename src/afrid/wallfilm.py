@@ -22,7 +22,8 @@ def film_arx(x: float, a: float, s: float, n: int, gain: float, frac: float = 0.
     """ARX coefficients of film (``x``, pole ``a``), lag (pole ``s``), delay ``n + frac``, gain.
 
     ``a`` has two coefficients; ``b`` has ``n - 1`` leading zeros and two taps (three with a
-    fraction).
+    fraction). The blend is linear in ``frac`` on both sides of 0, so a central difference in
+    ``frac`` at 0 (the delta method's, at a whole delay) sees its slope, not half of it.
 
     Examples
     --------
@@ -36,6 +37,6 @@ def film_arx(x: float, a: float, s: float, n: int, gain: float, frac: float = 0.
     b = np.zeros(n + 1)
     b[n - 1] = gain * (1.0 - s) * (1.0 - x)
     b[n] = gain * (1.0 - s) * (x - a)
-    if frac > 0.0:
+    if frac != 0.0:
         b = np.concatenate((b * (1.0 - frac), [0.0])) + np.concatenate(([0.0], b * frac))
     return den, b

@@ -61,7 +61,7 @@ from .. import __version__
 from ..errors import ModelError, SchemaError
 from ..model import LocalARX, Network, Validity
 from ..validators import finite, non_negative, positive, whole
-from .film import FilmFit, fit_film
+from .film import FilmFit, film_sensor_tau, fit_film
 from .pi import GM_MIN_DB, PM_MIN, PIDesign, design_pi, feedforward_x, loop_plant
 from .predict import AirModel
 
@@ -438,9 +438,7 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
     fuel = network.path("fuel")
     points = []
     for m in fuel.models:
-        own = m.quality.get("film_sensor_tau_s")  # a film model keeps the lag it was fitted with
-        fit = fit_film(m, sensor_tau=sensor_tau if sensor_tau is not None or own is None
-                       else float(own))
+        fit = fit_film(m, sensor_tau=film_sensor_tau(m, sensor_tau))
         pi, i_only = design_pi(loop_plant(m, fit.film), pm_min=pm_min, gm_min_db=gm_min_db,
                                lambda_e=lambda_target)
         points.append(_point(m, fit, pi, i_only))

@@ -54,7 +54,7 @@ from ..validators import non_negative
 from ..wallfilm import film_arx
 
 __all__ = ["FilmModel", "FilmFit", "ManifoldFit", "fit_film", "fit_manifold", "step_horizon",
-           "film_arx", "Z95"]
+           "film_arx", "film_sensor_tau", "Z95"]
 
 #: two-sided 95 % quantile of the normal distribution (intervals are +- Z95 std)
 Z95 = 1.959963984540054
@@ -345,6 +345,16 @@ def _delta_method(model: LocalARX, fit_p: np.ndarray, n: int, s_fixed: float | N
     out = np.zeros(4)  # a given lag (and the whole delay that goes with a free one) is exact
     out[free] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return out
+
+
+def film_sensor_tau(model: LocalARX, sensor_tau: float | None = None) -> float | None:
+    """The sensor lag a fuel model's film fit keeps: ``sensor_tau`` if given, else the one the
+    model was identified with (``afrid identify --fuel-model film`` stores it as
+    ``film_sensor_tau_s``), else ``None`` (fitted)."""
+    if sensor_tau is not None:
+        return sensor_tau
+    own = model.quality.get("film_sensor_tau_s")
+    return float(own) if own is not None else None
 
 
 def fit_film(model: LocalARX, *, sensor_tau: float | None = None) -> FilmFit:

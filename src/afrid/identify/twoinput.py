@@ -46,6 +46,7 @@ from scipy.signal import lfilter
 
 from ..arx import COND_LIMIT, DEFAULT_REL_TOL, _r_factor, _scaled_cond, choose_structure
 from ..errors import IdentificationError
+from ..wallfilm import film_arx
 
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
            "Structure", "TwoInputModel", "search_two_input", "fit_two_input", "simulate_record",
@@ -526,8 +527,7 @@ def _jacobian(fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
 
 
 def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
-               lengths: Sequence[int], groups: int = JACKKNIFE_GROUPS,
-               coef_jac: np.ndarray | None = None) -> dict[str, float]:
+               lengths: Sequence[int], groups: int = JACKKNIFE_GROUPS) -> dict[str, float]:
     """Delete-a-group jackknife standard deviations of the static gains, linearised.
 
     The records (in time order) are dealt into ``groups`` groups; leaving group ``g`` out
@@ -535,14 +535,8 @@ def _jackknife(model: TwoInputModel, jac: np.ndarray, e: np.ndarray,
     full fit has ``J^T e = 0``), so no refit is needed. The jackknife sees what changes from
     one visit of the region to the next (a VE error, a slightly other operating point, the
     curvature of the static map), which the covariance of one fit does not.
-
-    ``coef_jac``: where ``jac`` is in other parameters than the coefficients (the film's),
-    the Jacobian of the coefficients in them, which carries the gains' gradients over.
     """
-    grads = {p: _gain_gradient(model, p) for p in INPUTS}
-    if coef_jac is not None:
-        grads = {p: coef_jac.T @ v for p, v in grads.items()}
-    return _group_std(jac, e, lengths, grads, groups)
+    return _group_std(jac, e, lengths, {p: _gain_gradient(model, p) for p in INPUTS}, groups)
 
 
 def _group_std(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int],
@@ -594,8 +588,6 @@ _FRAC_MAX = 1.0 - 1e-9
 def _film_coef(x: float, a: float, s: float, n: int, g: float, f: float
                ) -> tuple[np.ndarray, np.ndarray]:
     """The film's ``a`` (2) and ``b`` (``n - 1`` zeros and three taps, the last 0 at f = 0)."""
-    from ..wallfilm import film_arx
-
     den, b = film_arx(x, a, s, n, g, f)
     return den, np.r_[b, np.zeros(n + 2 - b.size)]
 
@@ -634,21 +626,20 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     na, nua, da = st.ny, st.nu_air, st.d_air
     air0 = np.r_[joint.a_air, joint.b_air[da:]]
     n_first = st.d_fuel + 1
-    delays = range(max(1, n_first - 1), max(1, min(d_max + 1, n_first + 1)) + 1)
+    delays = range(max(1, n_first - 1), min(d_max + 1, n_first + 1) + 1)  # d_fuel <= d_max
     y_air = _demeaned(batch.y - _path_response(joint.a_air, joint.b_air, batch.ua), batch)
-    ones = np.r_[1.0]
     starts = []
     for n in delays:
         for tau in FILM_TAUS:
             a = math.exp(-T / tau)
             for f in FILM_FRACS:
-                num = np.convolve(np.r_[np.zeros(n - 1), ones], [1.0 - f, f]) * (1.0 - s_pole)
+                num = np.convolve(np.r_[np.zeros(n - 1), 1.0], [1.0 - f, f]) * (1.0 - s_pole)
                 v1 = _path_response(np.r_[-s_pole], num, batch.uf)
                 v2 = _path_response(np.r_[-(a + s_pole), a * s_pole],
                                     -np.convolve(num, [1.0, -1.0]), batch.uf)
                 X = np.column_stack([_demeaned(v1, batch), _demeaned(v2, batch)])
                 c, *_ = np.linalg.lstsq(X, y_air, rcond=None)
-                if not c[0] != 0.0:
+                if not np.isfinite(c[0]) or c[0] == 0.0:  # the fuel does not move lambda
                     continue
                 x = float(np.clip(c[1] / c[0], 0.0, 0.999))
                 r = y_air - X @ np.r_[c[0], c[0] * x]
@@ -695,20 +686,21 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
         D[:, i] = (flat(up) - flat(dn)) / (2 * h)
     a_a, b_a, a_f, b_f = wrap(z)
     g, x, a, f = z[-4:]
-    # X, tau, f: the sandwich's standard deviation or the jackknife's over the region's
-    # visits where that is larger (as the gains'): the film is read from a few visits of a
-    # few seconds, whose operating points differ
-    unit = np.eye(z.size)
-    grads = {"x": unit[-3], "tau": unit[-2] * T / (a * math.log(a) ** 2), "frac": unit[-1]}
-    jk = _group_std(jac, e, batch.counts.tolist(), grads)
-    sd = {k: max(float(math.sqrt(max(v @ cov_z @ v, 0.0))), jk.get(k, 0.0))
-          for k, v in grads.items()}
-    film = {"x": float(x), "x_std": sd["x"], "tau": float(-T / math.log(a)),
-            "tau_std": sd["tau"], "frac": float(f), "frac_std": sd["frac"],
-            "delay": float(n), "sensor_tau": float(sensor_tau)}
     s_film = Structure(ny=na, nu_air=nua, d_air=da, nu_fuel=3, d_fuel=n - 1, ny_fuel=2)
     model = TwoInputModel(structure=s_film, a_air=a_a, b_air=b_a, a_fuel=a_f, b_fuel=b_f,
                           cov=D @ cov_z @ D.T, method="oe-film", sigma2=float(e @ e) / dof,
-                          n_rows=int(e.size), cond=joint.cond, film=film)
-    return replace(model, jackknife=_jackknife(model, jac, e, batch.counts.tolist(),
-                                               coef_jac=D))
+                          n_rows=int(e.size), cond=joint.cond)
+    # one jackknife over the region's visits (jac is in the film's parameters): the gains', as
+    # fit_two_input's, and X, tau, f's, whose standard deviation is the larger of it and the
+    # sandwich's (the film is read from a few visits of a few seconds at other points)
+    unit = np.eye(z.size)
+    film_grads = {"x": unit[-3], "tau": unit[-2] * T / (a * math.log(a) ** 2),
+                  "frac": unit[-1]}
+    jk = _group_std(jac, e, batch.counts.tolist(),
+                    {**{p: D.T @ _gain_gradient(model, p) for p in INPUTS}, **film_grads})
+    sd = {k: max(float(math.sqrt(max(v @ cov_z @ v, 0.0))), jk.get(k, 0.0))
+          for k, v in film_grads.items()}
+    film = {"x": float(x), "x_std": sd["x"], "tau": float(-T / math.log(a)),
+            "tau_std": sd["tau"], "frac": float(f), "frac_std": sd["frac"],
+            "delay": float(n), "sensor_tau": float(sensor_tau)}
+    return replace(model, film=film, jackknife={p: jk[p] for p in INPUTS if p in jk})
