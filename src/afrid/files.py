@@ -250,8 +250,7 @@ def _arrow_array(values: np.ndarray) -> pa.Array:
     """``pa.array(values)``, without pandas for a float64 vector (see :func:`_chunk_values`)."""
     values = np.asarray(values)
     if values.ndim == 1 and values.dtype == np.float64:
-        data = np.ascontiguousarray(values)
-        return pa.Array.from_buffers(pa.float64(), data.size, [None, pa.py_buffer(data)])
+        return arrow_array(values, pa.float64())
     return pa.array(values)
 
 
@@ -266,8 +265,8 @@ def _validity(values: Any) -> tuple[np.ndarray | None, pa.Buffer | None, int]:
     return null, pa.py_buffer(np.packbits(~null, bitorder="little")), count
 
 
-def _offsets(lengths: np.ndarray) -> pa.Buffer:
-    offsets = np.zeros(lengths.size + 1, dtype=np.int32)
+def _offsets(lengths: np.ndarray, dtype: Any = np.int32) -> pa.Buffer:
+    offsets = np.zeros(lengths.size + 1, dtype=dtype)
     np.cumsum(lengths, out=offsets[1:])
     return pa.py_buffer(offsets)
 
@@ -298,9 +297,8 @@ def arrow_array(values: Any, type: pa.DataType) -> pa.Array:
     if type in (pa.string(), pa.large_string()):
         encoded = [str(v).encode() for v in filled("")]
         lengths = np.fromiter(map(len, encoded), dtype=np.int64, count=n)
-        offsets = np.zeros(n + 1, dtype=np.int32 if type == pa.string() else np.int64)
-        np.cumsum(lengths, out=offsets[1:])
-        return pa.Array.from_buffers(type, n, [validity, pa.py_buffer(offsets),
+        offsets = _offsets(lengths, np.int32 if type == pa.string() else np.int64)
+        return pa.Array.from_buffers(type, n, [validity, offsets,
                                                pa.py_buffer(b"".join(encoded))],
                                      null_count=count)
     if type == pa.list_(pa.float64()):

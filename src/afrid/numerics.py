@@ -11,8 +11,9 @@ Importing ``scipy.signal`` costs about 0.9 s of a command's start-up and drags i
   and only then. The FIR case and :func:`lfiltic` are scipy's numpy code, as scipy runs it.
 - :func:`kaiserord` and :func:`kaiser_lowpass`: the Kaiser-window FIR design of the
   anti-alias filter (``scipy.signal.kaiserord`` and ``firwin(numtaps, cutoff,
-  window=("kaiser", beta), fs=fs)``) in numpy; the window's Bessel function is
-  :func:`numpy.i0` where scipy uses ``scipy.special.i0`` (the taps agree to about 1e-16).
+  window=("kaiser", beta), fs=fs)``) in numpy; the window is :func:`numpy.kaiser`
+  (its Bessel function :func:`numpy.i0` where scipy uses ``scipy.special.i0``: the taps
+  agree to about 1e-16).
 - :func:`normal_quantile`: ``scipy.stats.norm.ppf`` for the confidence bounds (Cephes'
   ``ndtri``, as scipy computes it).
 
@@ -169,18 +170,9 @@ def kaiser_lowpass(numtaps: int, cutoff: float, beta: float, fs: float) -> np.nd
     m = np.arange(0, numtaps, dtype=float) - alpha
     # firwin's band sum for the one band [0, c] (its 0 * sinc(0 * m) term is exactly 0)
     h = c * np.sinc(c * m)
-    h *= _kaiser(numtaps, beta)
+    h *= np.kaiser(numtaps, beta)  # scipy's symmetric window, the same formula (bit-equal)
     h /= np.sum(h)  # scaled at DC: firwin's cos(pi m 0) is exactly 1
     return h
-
-
-def _kaiser(n: int, beta: float) -> np.ndarray:
-    """The symmetric Kaiser window (scipy.signal.windows.kaiser, ``sym=True``)."""
-    if n <= 1:
-        return np.ones(n)
-    k = np.arange(0, n, dtype=float)
-    alpha = (n - 1) / 2.0
-    return np.i0(beta * np.sqrt(1 - ((k - alpha) / alpha) ** 2.0)) / np.i0(np.float64(beta))
 
 
 # Cephes' ndtri (scipy.special.ndtri, which scipy.stats.norm.ppf calls): its rational
