@@ -17,7 +17,8 @@ Prints, in one run on this machine:
   scheduled controller on the blended plant between the points (midpoints of neighbouring
   operating points, where the weights mix models).
 
-Run: ``.venv/bin/python benchmarks/bench_control.py`` (``--route``: the target route only)
+Run: ``.venv/bin/python benchmarks/bench_control.py`` (``--route``: the target route only;
+``--route --initial``: its film route with ``identify --initial estimate``)
 """
 
 from __future__ import annotations
@@ -113,11 +114,12 @@ def main() -> None:
     route("arx")
 
 
-def route(fuel_model: str = "film") -> None:
+def route(fuel_model: str = "film", options: tuple[str, ...] = ()) -> None:
     """The issue's route through the command line, then the held-out drives in process.
 
     ``fuel_model``: identify's fuel path, ``film`` (the X-tau film, ``--fuel-model film
-    --sensor-tau 0.1``) or ``arx`` (the black box, read as a film by the design)."""
+    --sensor-tau 0.1``) or ``arx`` (the black box, read as a film by the design);
+    ``options``: more of identify's options (``--initial estimate``)."""
     import os
     import re
     import subprocess
@@ -136,7 +138,7 @@ def route(fuel_model: str = "film") -> None:
             ["identify", "drive1.parquet", "--cylinders", "6", "--displacement", "2771",
              "--injector-flow", "258.64", "--dead-time", "0.4033", "-o", "net-car.parquet",
              *(["--fuel-model", "film", "--sensor-tau", "0.1"] if fuel_model == "film"
-               else [])],
+               else []), *options],
             # the wideband's lag from its data sheet (the car's: 0.1 s) fixes the film fit's
             # lag, so the fit can take the delay's fraction of a sample (docs/control.md)
             ["control", "design", "--model", "net-car.parquet", "--sensor-tau", "0.1", "-o",
@@ -149,7 +151,8 @@ def route(fuel_model: str = "film") -> None:
     seconds = {m[1]: float(m[2]) for m in re.finditer(
         r"^\s+(R\d+) \([^)]*\): ([\d.]+) s", outs[2].stdout + outs[2].stderr, re.M)}
     truth_car = Engine(network=bench_engine(), film=Film())
-    print(f"\nroute (identify --fuel-model {fuel_model}), per point: identified X, tau [s] "
+    print(f"\nroute (identify --fuel-model {fuel_model} {' '.join(options)}), per point: "
+          "identified X, tau [s] "
           "(95 % interval) | the car's film there | seconds of the log in the region")
     for p in ctl.points:
         ma = steady_air(truth_car, np.array([p.ne_e]), np.array([p.tr_e]))
@@ -167,7 +170,8 @@ def route(fuel_model: str = "film") -> None:
           f"tau {min(p.tau_film_s for p in ctl.points):.2f}-"
           f"{max(p.tau_film_s for p in ctl.points):.2f} s (the car's film: X 0.18-0.35, "
           "tau 0.25-0.56 s)")
-    report(f"virtual car with film, controller from its own log (fuel model {fuel_model})",
+    report(f"virtual car with film, controller from its own log (fuel model {fuel_model}"
+           f"{' ' if options else ''}{' '.join(options)})",
            lambda ne, tr, seed: compare(
         *car_closed_loop(Engine(network=bench_engine(), film=Film()), ne, tr, ctl, seed=seed)))
 
@@ -198,5 +202,7 @@ if __name__ == "__main__":
     if sys.argv[1:] == ["--route"]:
         route("film")
         route("arx")
+    elif sys.argv[1:] == ["--route", "--initial"]:  # identify --initial estimate
+        route("film", ("--initial", "estimate"))
     else:
         main()

@@ -10,7 +10,9 @@ degree 2, the `bench` extra) on the same inputs (PW and MAP), both free-run on t
 held-out stretches. Against the car's truth: each reported gain's 95 % interval, and at the
 points the drive visits 60 s or more the gain error and the step error (RMS over 3.5 s
 relative to the true final value, afrid.car.truth.step_error). `--speed`: the real log and
-the 1-hour speed test only.
+the 1-hour speed test only. `--estimate`: every identification with the wideband's lag left
+out of the models (`--sensor-tau 0.1`, the car's sensor), the stretches' initial states
+estimated (`--initial estimate`) and up to three numerator taps (`--nu 1:3`).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from afrid.car.engine import steady_air, steady_fuel
 from afrid.car.logfiles import write_log
 from afrid.car.truth import step_error
 from afrid.files import read_table
-from afrid.identify import drive_logs, identify_network, require_facts
+from afrid.identify import RegionSettings, drive_logs, identify_network, require_facts
 from afrid.identify.evaluate import evaluation_stretches
 from afrid.paper import ALL_OPS, published_network
 
@@ -43,6 +45,10 @@ FACTS = dict(cylinders=6, displacement=2771.0, injector_flow=258.6442953020134,
 MODES = {"open loop": dict(ego=False, trim=None), "closed loop": dict(ego=True, trim=None),
          "open loop + fuel-trim PRBS 3 %": dict(ego=False, trim=3.0)}
 SENSOR_NOISE = 0.004  # the car's wideband noise (Sensors.lambda_noise)
+ESTIMATE = "--estimate" in sys.argv
+#: the identification's settings and the same as command-line options
+SETTINGS = RegionSettings(sensor_tau=0.1, initial=True, nu=(1, 3)) if ESTIMATE else None
+OPTIONS = ["--sensor-tau", "0.1", "--initial", "estimate", "--nu", "1:3"] if ESTIMATE else []
 
 
 def engine() -> Engine:
@@ -128,7 +134,8 @@ def car_targets(tmp: Path, seeds) -> None:
             va_path = drive(tmp, f"{tag}{seed + 10}", seed + 10, mode)
             train = drive_logs(read_table(tr_path))
             val = drive_logs(read_table(va_path))
-            res = identify_network(train, facts=facts, validate=val, sigma_noise=SENSOR_NOISE)
+            res = identify_network(train, facts=facts, validate=val, sigma_noise=SENSOR_NOISE,
+                                   settings=SETTINGS)
             inside = inside_rel = n = inside60 = n60 = 0
             errs = {"air": [], "fuel": []}
             steps = {"air": [], "fuel": []}
@@ -172,7 +179,7 @@ def real_log(tmp: Path) -> None:
     # refusals mean anything here, not the g/cyl gains
     facts = require_facts(cylinders=4, displacement=1600, injector_flow=220, dead_time=1.0)
     print("\n## Real log: tests/data/mlg/long.mlg (last 30 % held out)\n")
-    res = identify_network(drive_logs(read_table(out)), facts=facts)
+    res = identify_network(drive_logs(read_table(out)), facts=facts, settings=SETTINGS)
     log = res.logs[0].selection
     print(f"{log.total:.1f} s logged, {log.running:.1f} s running, {log.kept:.1f} s counted; "
           + ", ".join(f"{k} {v:.1f} s" for k, v in log.removed.items()))
@@ -220,7 +227,7 @@ def speed(tmp: Path) -> None:
     c1 = cpu()
     args = [sys.executable, "-m", "afrid", "identify", str(out), "--cylinders", "6",
             "--displacement", "2771", "--injector-flow", "258.64", "--dead-time", "0.4033",
-            "--force", "-o", str(tmp / "hour.net.parquet")]
+            "--force", *OPTIONS, "-o", str(tmp / "hour.net.parquet")]
     subprocess.run(args, check=True, capture_output=True)
     t2 = time.perf_counter()
     c2 = cpu()

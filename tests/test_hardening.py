@@ -259,9 +259,12 @@ def test_check_output_refuses_a_read_only_folder(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_a_signal_while_writing_leaves_no_temporary(signum, tmp_path):
+    # SIGINT as in a foreground job: a shell starts background jobs (a test run with `&`)
+    # with SIGINT ignored, which the child would inherit
     script = textwrap.dedent(f"""
-        import os, sys, time
+        import os, signal, sys, time
         import afrid.cli, afrid.files
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         afrid.cli._install_signal_cleanup()
         real = os.replace
         def slow(a, b):

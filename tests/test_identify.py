@@ -352,8 +352,6 @@ def test_film_fuel_model_needs_the_sensor_lag():
 
     with pytest.raises(DesignError, match="sensor-tau"):
         RegionSettings(fuel_model="film")
-    with pytest.raises(DesignError, match="film only"):
-        RegionSettings(sensor_tau=0.1)
     res = CliRunner().invoke(main, ["identify", "x.parquet", "--fuel-model", "film",
                                     "--cylinders", "6", "--displacement", "2771",
                                     "--injector-flow", "258.64", "--dead-time", "0.4", "-o",

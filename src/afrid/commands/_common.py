@@ -275,3 +275,11 @@ def parse_range(text: str, option: str) -> tuple[int, int]:
     if out[0] < 0:
         raise click.ClickException(f"{option} must be >= 0, got {text!r}")
     return out
+
+
+def parse_span(text: str, option: str, minimum: int) -> tuple[int, int]:
+    """:func:`parse_range` whose low end is at least ``minimum`` (an order: 1)."""
+    lo, hi = parse_range(text, option)
+    if lo < minimum:
+        raise click.ClickException(f"{option} must be >= {minimum}, got {text!r}")
+    return lo, hi

@@ -12,7 +12,7 @@ from ._common import (
     handle_errors,
     info,
     output_option,
-    parse_range,
+    parse_span,
 )
 
 _EXAMPLES = examples(
@@ -25,13 +25,6 @@ _EXAMPLES = examples(
     "afrid fit sample_data/estimation/OP1-*.parquet --op OP1 --path all --ny 2 --jobs 2 \\",
     "    -o models",
 )
-
-
-def _span(text: str, option: str, minimum: int) -> tuple[int, int]:
-    lo, hi = parse_range(text, option)
-    if lo < minimum:
-        raise click.ClickException(f"{option} must be >= {minimum}, got {text!r}")
-    return lo, hi
 
 
 def _paths(ctx: click.Context, param: click.Parameter, value: str) -> list[str]:
@@ -110,7 +103,8 @@ def command(
     if val_path is not None and val_fraction is not None:
         raise click.UsageError("give either --val FILE or --val-fraction F, not both")
     ranges = {
-        "ny": _span(ny, "--ny", 1), "nu": _span(nu, "--nu", 1), "d": _span(delay, "--delay", 0),
+        "ny": parse_span(ny, "--ny", 1), "nu": parse_span(nu, "--nu", 1),
+        "d": parse_span(delay, "--delay", 0),
     }
     from ..tasks import FitSearch
 

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import click
 
-from ._common import Number, check_outputs, examples, handle_errors, info, output_option
+from ._common import (
+    Number,
+    check_outputs,
+    examples,
+    handle_errors,
+    info,
+    output_option,
+    parse_span,
+)
 
 _EXAMPLES = examples(
     "afrid synth --drive --fuel-trim-prbs 3 --seed 1 -o drive1.mlg",
@@ -17,6 +25,9 @@ _EXAMPLES = examples(
     "afrid identify drive1.parquet --grid ne=1000:tr=3.9,4.6,5.5 \\",
     "    --grid ne=1500:tr=5.7,6.3,7.2 --grid ne=2000:tr=7.1,7.8,9 --cylinders 6 \\",
     "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 --force -o grid.parquet",
+    "afrid identify drive1.parquet --sensor-tau 0.1 --initial estimate --nu 1:3 \\",
+    "    --cylinders 6 --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\",
+    "    --validate drive2.parquet --force -o net-lag.parquet",
     "afrid identify drive1.parquet --fuel-model film --sensor-tau 0.1 --cylinders 6 \\",
     "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 -o film.parquet",
     "afrid inspect --model net.parquet",
@@ -105,8 +116,18 @@ def _write_report(result, directory: str) -> None:
                    "structure search) or 'film' (the X-tau wall film behind a fractional "
                    "delay and the sensor lag, fitted by output error; needs --sensor-tau).")
 @click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
-              help="The lambda sensor's lag [s] (its data sheet; about 0.1 for a wideband): "
-                   "for --fuel-model film.")
+              help="The lambda sensor's lag [s] (its data sheet; about 0.1 for a wideband). "
+                   "Needed by --fuel-model film (the lag is part of the film's model); with "
+                   "the black box the local models are the paths without the lag.")
+@click.option("--initial", type=click.Choice(["warm", "estimate"]), default="warm",
+              show_default=True,
+              help="Each stretch's initial state: 'warm' (the model run from the steady "
+                   "state over the second before it) or 'estimate' (fitted with the offset, "
+                   "per stretch, as MATLAB's InitialCondition 'estimate').")
+@click.option("--ny", default="1:3", show_default=True, metavar="LO:HI",
+              help="Denominator order range of the local models' search.")
+@click.option("--nu", default="1:2", show_default=True, metavar="LO:HI",
+              help="Numerator taps range (after the delay) of each input in the search.")
 @click.option("--report", "report_dir", default=None, metavar="DIR",
               help="Write report.md and its figures (holdout.png, occupancy.png) into DIR "
                    "(created if missing).")
@@ -115,7 +136,7 @@ def _write_report(result, directory: str) -> None:
 @handle_errors
 def command(log_paths, output, grids, cylinders, displacement, injector_flow, dead_time,
             fuel_density, holdout, validate_paths, min_seconds, max_uncertainty, fuel_model,
-            sensor_tau, report_dir, force) -> None:
+            sensor_tau, initial, ny, nu, report_dir, force) -> None:
     """Identify the AFR network from imported drive logs (afrid import).
 
     Counts running, fuelled, warm data with the lambda sensor in range; finds the regions
@@ -128,8 +149,6 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
     if fuel_model == "film" and sensor_tau is None:
         raise click.UsageError("--fuel-model film needs --sensor-tau, the lambda sensor's lag "
                                "from its data sheet (about 0.1 s for a wideband)")
-    if fuel_model != "film" and sensor_tau is not None:
-        raise click.UsageError("--sensor-tau is for --fuel-model film only")
     from ..errors import IdentificationError
     from ..files import display_name, read_table
     from ..identify import RegionSettings, drive_logs, identify_network, parse_grid, require_facts
@@ -140,7 +159,9 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
                           fuel_density=fuel_density)
     grid = parse_grid(grids) if grids else None
     settings = RegionSettings(min_seconds=min_seconds, max_uncertainty=max_uncertainty / 100,
-                              fuel_model=fuel_model, sensor_tau=sensor_tau)
+                              fuel_model=fuel_model, sensor_tau=sensor_tau,
+                              initial=initial == "estimate", ny=parse_span(ny, "--ny", 1),
+                              nu=parse_span(nu, "--nu", 1))
     logs = [lg for p in log_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
     val = ([lg for p in validate_paths for lg in drive_logs(read_table(p, kind=("signals",)))]
            if validate_paths else None)

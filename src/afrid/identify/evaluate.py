@@ -28,7 +28,14 @@ import numpy as np
 
 from ..model import Network
 from .data import DriveLog, stretches, warm_start
-from .twoinput import Record, fit_two_input, search_two_input, simulate_record
+from .twoinput import (
+    Record,
+    fit_two_input,
+    lag_pole,
+    search_two_input,
+    sensor_lagged,
+    simulate_record,
+)
 
 __all__ = ["EVAL_MIN_SECONDS", "Series", "Evaluation", "Baseline", "evaluation_stretches",
            "evaluate_network", "fit_baseline", "noise_ceiling"]
@@ -101,16 +108,20 @@ def _figures(y, ys, reg, e, ts, series) -> Evaluation:
 
 
 def evaluate_network(network: Network, logs: Sequence[DriveLog], masks: Sequence[np.ndarray],
-                     regions: Sequence[np.ndarray], *, warm: float = 1.0) -> Evaluation:
-    """Free-run of the network over the held-out stretches (module docstring)."""
+                     regions: Sequence[np.ndarray], *, warm: float = 1.0,
+                     sensor_tau: float = 0.0) -> Evaluation:
+    """Free-run of the network over the held-out stretches (module docstring); with
+    ``sensor_tau`` [s] its lambda is read through the sensor's lag, which its models leave
+    out (``afrid identify --sensor-tau`` with the black box)."""
     from ..simulate import simulate
 
+    pole = lag_pole(sensor_tau, logs[0].sample_time) if logs else 0.0
     series = []
     for log, mask, reg in zip(logs, masks, regions, strict=True):
         ne, tr, fp = log.column("ne"), log.column("tr"), log.column("fp")
         lam, t = log.column("lambda"), log.column("time")
         for w, a, b in evaluation_stretches(log, mask, warm):
-            sim = simulate(network, ne[w:b], tr[w:b], fp[w:b]).lambda_s
+            sim = sensor_lagged(simulate(network, ne[w:b], tr[w:b], fp[w:b]).lambda_s, pole)
             series.append(Series(log=log.name, time=t[a:b], measured=lam[a:b],
                                  simulated=sim[a - w:], region=reg[a:b]))
     return _score(series, logs[0].sample_time)

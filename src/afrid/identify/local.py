@@ -39,8 +39,10 @@ from .twoinput import (
     fit_film_fuel,
     fit_percent,
     fit_two_input,
+    lag_pole,
     pole_limit,
     search_two_input,
+    sensor_lagged,
 )
 
 __all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
@@ -68,24 +70,36 @@ class RegionSettings:
     #: ``"film"`` (the X-tau film behind a fractional delay and the lag ``sensor_tau`` [s])
     fuel_model: str = "arx"
     sensor_tau: float | None = None
+    #: estimate every stretch's initial state (``True``) or start it from the steady state
+    #: at its warm-up's first sample
+    initial: bool = False
 
     def __post_init__(self) -> None:
         if self.fuel_model not in ("arx", "film"):
             raise DesignError(f"fuel model must be 'arx' or 'film', got {self.fuel_model!r}")
-        if self.fuel_model == "film":
-            if self.sensor_tau is None:
-                raise DesignError("the film fuel model needs the lambda sensor's lag "
-                                  "(--sensor-tau, from its data sheet: about 0.1 s for a "
-                                  "wideband)")
+        if self.fuel_model == "film" and self.sensor_tau is None:
+            raise DesignError("the film fuel model needs the lambda sensor's lag "
+                              "(--sensor-tau, from its data sheet: about 0.1 s for a "
+                              "wideband)")
+        if self.sensor_tau is not None:
             non_negative(self.sensor_tau, "--sensor-tau", error=DesignError)
-        elif self.sensor_tau is not None:
-            raise DesignError("--sensor-tau is for --fuel-model film only")
+        if not isinstance(self.initial, bool):
+            raise DesignError(f"initial must be True or False, got {self.initial!r}")
+
+    @property
+    def input_lag(self) -> float:
+        """The sensor lag [s] the black box's inputs are filtered by (0: none): with
+        ``--fuel-model arx --sensor-tau S`` the local models are the engine's paths without
+        the wideband's lag (the film holds the lag in its own structure)."""
+        return float(self.sensor_tau or 0.0) if self.fuel_model == "arx" else 0.0
 
     def to_meta(self) -> dict[str, Any]:
         return {"min_seconds": self.min_seconds, "min_stretch_s": self.min_stretch,
                 "warm_s": self.warm, "max_uncertainty": self.max_uncertainty,
                 "ny": list(self.ny), "nu": list(self.nu), "d_max_s": self.d_max_seconds,
-                "fuel_model": self.fuel_model, "sensor_tau_s": self.sensor_tau}
+                "fuel_model": self.fuel_model, "sensor_tau_s": self.sensor_tau,
+                "input_lag_s": self.input_lag,
+                "initial": "estimate" if self.initial else "warm"}
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -105,11 +119,15 @@ class RegionFit:
 
 def region_records(logs: Sequence[DriveLog], masks: Sequence[np.ndarray],
                    steady: Mapping[str, float], *, min_stretch: int, warm: int,
-                   pieces: bool = False) -> list[Record] | tuple[list[Record], list[Record]]:
+                   pieces: bool = False, input_pole: float = 0.0
+                   ) -> list[Record] | tuple[list[Record], list[Record]]:
     """Records of the stretches of ``masks`` in deviation from ``steady``.
 
     With ``pieces``, every stretch is cut in an estimation and a selection record (the last
-    :data:`SELECTION_FRACTION`); returns both lists.
+    :data:`SELECTION_FRACTION`); returns both lists. ``input_pole``: the sensor lag's pole
+    (:func:`afrid.identify.twoinput.lag_pole`) the inputs are passed through, so the models
+    fitted on the records are the paths in front of the sensor (the lag is linear and
+    common to both paths: filtering each input is filtering their sum).
     """
     est, sel = [], []
     for log, mask in zip(logs, masks, strict=True):
@@ -121,7 +139,8 @@ def region_records(logs: Sequence[DriveLog], masks: Sequence[np.ndarray],
                 cuts = [(a, c), (c, b)]
             for i, (s, e) in enumerate(cuts):
                 w = warm_start(log, s, warm, ("tr", "fp", "lambda"))
-                rec = Record(ua=tr[w:e] - steady["tr_e"], uf=fp[w:e] - steady["fp_e"],
+                rec = Record(ua=sensor_lagged(tr[w:e] - steady["tr_e"], input_pole),
+                             uf=sensor_lagged(fp[w:e] - steady["fp_e"], input_pole),
                              y=lam[w:e] / steady["lambda_e"] - 1.0, start=s - w)
                 if rec.n_scored >= 3:
                     (sel if pieces and i == 1 else est).append(rec)
@@ -240,17 +259,21 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
                       f"{facts.dead_time:g} ms: check --dead-time")
     steady["mf_e"] = mf_e
     steady["ma_e"] = steady["lambda_e"] * lth * mf_e
-    est, sel = region_records(logs, train, steady, min_stretch=n_min, warm=warm, pieces=True)
-    records = region_records(logs, train, steady, min_stretch=n_min, warm=warm)
+    pole = lag_pole(settings.input_lag, ts)
+    est, sel = region_records(logs, train, steady, min_stretch=n_min, warm=warm, pieces=True,
+                              input_pole=pole)
+    records = region_records(logs, train, steady, min_stretch=n_min, warm=warm,
+                             input_pole=pole)
     try:
         structure, candidates = search_two_input(
             est, sel, ny=settings.ny, nu=settings.nu,
             d_max=max(1, int(round(settings.d_max_seconds / ts))), sample_time=ts)
-        joint = fit_two_input(records, structure, sample_time=ts)
+        joint = fit_two_input(records, structure, sample_time=ts, initial=settings.initial)
         if settings.fuel_model == "film":
             joint = fit_film_fuel(records, joint, sample_time=ts,
                                   sensor_tau=float(settings.sensor_tau or 0.0),
-                                  d_max=max(1, int(round(settings.d_max_seconds / ts))))
+                                  d_max=max(1, int(round(settings.d_max_seconds / ts))),
+                                  initial=settings.initial)
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     figures: dict[str, Any] = {
@@ -261,7 +284,8 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
         "fit_selection": float(candidates.loc[candidates["chosen"], "fit_percent"].iloc[0]),
         "method": joint.method, "stretches": len(records),
     }
-    ho = region_records(holdout_logs, holdout, steady, min_stretch=n_min, warm=warm)
+    ho = region_records(holdout_logs, holdout, steady, min_stretch=n_min, warm=warm,
+                        input_pole=pole)
     if ho:
         coef = (joint.a_air, joint.b_air, joint.a_fuel, joint.b_fuel)
         figures["fit_holdout"] = fit_percent(_residuals(coef, ho, True), _scored_y(ho, True))

@@ -211,7 +211,8 @@ def identify_network(
             logs=tuple(logs), holdout_logs=tuple(ho_logs), holdout_source=ho_source,
             evaluation=None, baseline=None, baseline_evaluation=None,
             ceiling=(math.nan, math.nan, True), facts=facts, meta={"error": str(exc)})
-    evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm)
+    evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm,
+                                  sensor_tau=settings.input_lag)
     try:
         baseline = fit_baseline(logs, train, warm=settings.warm,
                                 d_max=max(1, int(round(settings.d_max_seconds / ts))))

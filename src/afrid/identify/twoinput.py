@@ -23,6 +23,13 @@ dynamics). Identification in two stages:
    (Gauss-Newton on the free-run residuals, started from the ARX estimate): least squares
    on the equation error is biased by white sensor noise; the free-run residual is not.
 
+Each record starts from the steady state at its warm-up's first sample, or, with
+``initial`` (``afrid identify --initial estimate``), its initial state is estimated: the
+free responses of both paths' denominators from the first scored sample are concentrated out
+with the offset (:func:`_initial_projected`), so a stretch entered in the middle of a
+transient (a tip-out, the film still giving off the fuel of a higher load) is not read as
+dynamics.
+
 Standard deviations come from the Jacobian of the free-run residuals with a Newey-West
 (Bartlett, :data:`HAC_SECONDS`) estimate of the residuals' autocorrelation: the residuals of
 a local linear model of a drive are not white (the operating point wanders in the region),
@@ -49,7 +56,8 @@ from ..errors import IdentificationError
 from ..wallfilm import film_arx
 
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
-           "Structure", "TwoInputModel", "search_two_input", "fit_two_input", "simulate_record",
+           "Structure", "TwoInputModel", "search_two_input", "lag_pole", "sensor_lagged",
+           "fit_two_input", "simulate_record",
            "fit_percent", "fit_film_fuel", "FILM_TAUS", "FILM_FRACS"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
@@ -231,16 +239,55 @@ def _batch(records: Sequence[Record] | _Batch) -> _Batch:
 
 
 def _residuals(coef: tuple[np.ndarray, ...], records: Sequence[Record] | _Batch,
-               offsets: bool) -> np.ndarray:
+               offsets: bool, initial: bool = False) -> np.ndarray:
+    """Free-run residuals of the scored samples, less each record's offset (``offsets``)
+    and, with ``initial``, less each record's free response from its own initial state."""
     b = _batch(records)
     if b.y.size == 0:
         return np.empty(0)
     with np.errstate(all="ignore"):
         e = b.y - _path_response(coef[0], coef[1], b.ua) - _path_response(coef[2], coef[3],
                                                                           b.uf)
-        if offsets:
+        if initial:
+            dens = [coef[0]] if np.array_equal(coef[0], coef[2]) else [coef[0], coef[2]]
+            e = _initial_projected(e, b, dens)
+        elif offsets:
             e = e - (np.where(b.scored, e, 0.0).sum(axis=1) / np.maximum(b.counts, 1))[:, None]
     return e[b.scored]
+
+
+def _free_responses(b: _Batch, dens: Sequence[np.ndarray]) -> np.ndarray:
+    """``(records, n, k)``: a constant and, for every denominator ``A``, the ``len(a)``
+    responses of ``1/A`` to an impulse at each record's first scored samples (they span the
+    free responses of a path from any initial state), zero outside the scored samples."""
+    r, n = b.y.shape
+    first = np.argmax(b.scored, axis=1)
+    rows = np.arange(r)
+    cols = [b.scored.astype(float)]
+    for a in dens:
+        for j in range(a.size):
+            imp = np.zeros((r, n))
+            idx = first + j
+            ok = idx < n
+            imp[rows[ok], idx[ok]] = 1.0
+            cols.append(lfilter([1.0], np.r_[1.0, a], imp, axis=-1))
+    return np.stack(cols, axis=-1) * b.scored[..., None]
+
+
+def _initial_projected(e: np.ndarray, b: _Batch, dens: Sequence[np.ndarray]) -> np.ndarray:
+    """``e`` less, record by record, its least-squares fit on :func:`_free_responses`: the
+    offset and the initial state of every stretch are estimated (concentrated out), not
+    taken as the steady state at the warm-up's start."""
+    basis = _free_responses(b, dens)
+    if not (np.all(np.isfinite(basis)) and np.all(np.isfinite(e))):
+        return np.full_like(e, np.inf)
+    gram = np.einsum("rnk,rnl->rkl", basis, basis)
+    rhs = np.einsum("rnk,rn->rk", basis, np.where(b.scored, e, 0.0))
+    try:
+        c = np.einsum("rkl,rl->rk", np.linalg.pinv(gram, rcond=1e-10, hermitian=True), rhs)
+    except np.linalg.LinAlgError:  # a diverging trial step of the optimiser
+        return np.full_like(e, np.inf)
+    return e - np.einsum("rnk,rk->rn", basis, c)
 
 
 def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
@@ -249,6 +296,19 @@ def fit_percent(residual: np.ndarray, y: np.ndarray) -> float:
     if not np.all(np.isfinite(residual)):
         return -math.inf
     return 100.0 * (1.0 - float(np.linalg.norm(residual)) / den) if den > 0 else math.nan
+
+
+def lag_pole(tau: float, sample_time: float) -> float:
+    """Pole ``exp(-T / tau)`` of a first-order lag of ``tau`` seconds (0 for no lag)."""
+    return math.exp(-sample_time / tau) if tau > 0 else 0.0
+
+
+def sensor_lagged(u: np.ndarray, pole: float) -> np.ndarray:
+    """``u`` through the first-order lag ``(1 - pole) / (1 - pole z^-1)``, from the steady
+    state at ``u[0]`` (``pole`` 0: ``u`` itself)."""
+    if pole == 0.0 or u.size == 0:
+        return u
+    return u[0] + lfilter(np.r_[1.0 - pole], np.r_[1.0, -pole], u - u[0])
 
 
 def pole_limit(sample_time: float) -> float:
@@ -452,7 +512,8 @@ def _unpack(x: np.ndarray, s: Structure) -> tuple[np.ndarray, ...]:
 
 
 def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float,
-                  offsets: bool = True, refine: bool = True) -> TwoInputModel:
+                  offsets: bool = True, refine: bool = True,
+                  initial: bool = False) -> TwoInputModel:
     """Estimate structure ``s`` on ``records``: ARX, then (``refine``) output error.
 
     Raises
@@ -478,7 +539,7 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
               theta[s.ny + s.nu_air:]]
     batch = _Batch.of(records)
     if refine:
-        fun = lambda z: _residuals(_unpack(z, s), batch, offsets)  # noqa: E731
+        fun = lambda z: _residuals(_unpack(z, s), batch, offsets, initial)  # noqa: E731
         res = least_squares(fun, x, method="lm", x_scale="jac",
                             max_nfev=200 * (x.size + 1))
         cand = _unpack(res.x, s)
@@ -491,7 +552,7 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
     z = x if method == "oe" else theta
     wrap = (lambda q: _unpack(q, s)) if method == "oe" else (lambda q: _split(q, s))
     e, jac, cov, dof = _sandwich(wrap, z, batch, offsets, sample_time,
-                                 "the two inputs move together")
+                                 "the two inputs move together", initial)
     model = TwoInputModel(structure=s, a_air=coef[0], b_air=coef[1], a_fuel=coef[2],
                           b_fuel=coef[3], cov=cov, method=method, sigma2=float(e @ e) / dof,
                           n_rows=int(e.size), cond=float(cond))
@@ -499,12 +560,16 @@ def fit_two_input(records: Sequence[Record], s: Structure, *, sample_time: float
 
 
 def _sandwich(wrap, z: np.ndarray, batch: _Batch, offsets: bool, sample_time: float,
-              singular: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+              singular: str, initial: bool = False
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Residuals, their Jacobian, the Newey-West sandwich covariance of ``z`` and the degrees
     of freedom, for the coefficients ``wrap(z)`` (``singular`` begins the error's message)."""
-    e = _residuals(wrap(z), batch, offsets)
-    jac = _jacobian(lambda q: _residuals(wrap(q), batch, offsets), z, e)
-    n_off = batch.counts.size if offsets else 0
+    e = _residuals(wrap(z), batch, offsets, initial)
+    jac = _jacobian(lambda q: _residuals(wrap(q), batch, offsets, initial), z, e)
+    coef = wrap(z)
+    per_record = (1 + coef[0].size + (0 if np.array_equal(coef[0], coef[2]) else coef[2].size)
+                  if initial else 1)
+    n_off = batch.counts.size * per_record if offsets or initial else 0
     dof = max(e.size - z.size - n_off, 1)
     window = max(1, int(round(HAC_SECONDS / sample_time)))
     try:
@@ -599,7 +664,7 @@ def _demeaned(v: np.ndarray, batch: _Batch) -> np.ndarray:
 
 
 def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_time: float,
-                  sensor_tau: float, d_max: int) -> TwoInputModel:
+                  sensor_tau: float, d_max: int, initial: bool = False) -> TwoInputModel:
     """The joint model with its fuel path as the X-tau film behind a fractional delay.
 
     The fuel path becomes ``g (1 - s) z^-n [(1 - f) + f z^-1] [(1 - X) + (X - a) z^-1] /
@@ -621,7 +686,7 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     """
     st = joint.structure
     T = sample_time
-    s_pole = math.exp(-T / sensor_tau) if sensor_tau > 0 else 0.0
+    s_pole = lag_pole(sensor_tau, T)
     batch = _Batch.of(records)
     na, nua, da = st.ny, st.nu_air, st.d_air
     air0 = np.r_[joint.a_air, joint.b_air[da:]]
@@ -662,7 +727,7 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
         tried.add(n)
         z0 = np.clip(np.r_[air0, film0], lo + 1e-12, hi - 1e-12)
         with np.errstate(over="ignore", invalid="ignore"):  # a trial step may diverge
-            res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True), z0,
+            res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True, initial), z0,
                                 bounds=(lo, hi), x_scale="jac", ftol=1e-6, xtol=1e-6,
                                 max_nfev=50 * (z0.size + 1))
         if best is None or res.cost < best[0].cost:
@@ -671,7 +736,7 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     z = res.x
     wrap = lambda q: coef(q, n)  # noqa: E731
     e, jac, cov_z, dof = _sandwich(wrap, z, batch, True, sample_time,
-                                   "the film's parameters are not identifiable here")
+                                   "the film's parameters are not identifiable here", initial)
 
     def flat(q: np.ndarray) -> np.ndarray:  # the coefficients, in TwoInputModel's order
         a_a, b_a, a_f, b_f = wrap(q)

@@ -1,0 +1,105 @@
+"""The sensor lag left out of the black box's paths and the stretches' estimated initial
+state (``afrid identify --sensor-tau S``, ``--initial estimate``): both recover a known
+two-input system exactly where the plain fit cannot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from afrid.errors import DesignError
+from afrid.identify import RegionSettings
+from afrid.identify.twoinput import (
+    Record,
+    Structure,
+    _residuals,
+    fit_two_input,
+    lag_pole,
+    sensor_lagged,
+)
+
+T = 0.1
+#: y = 0.02 q^-3 / (1 - 0.7 q^-1) ua - 0.06 q^-2 / (1 - 0.5 q^-1) uf
+AIR = ([0, 0, 0, 0.02], [1, -0.7])
+FUEL = ([0, 0, -0.06], [1, -0.5])
+S = Structure(ny=1, nu_air=1, d_air=2, nu_fuel=1, d_fuel=1)
+
+
+def _inputs(rng, n):
+    ua = np.repeat(rng.choice([-0.3, 0.3], n // 10 + 1), 10)[:n]
+    uf = np.repeat(rng.choice([-0.1, 0.1], n // 3 + 1), 3)[:n]
+    return ua, uf
+
+
+def _truth(ua, uf):
+    return lfilter(*AIR, ua) + lfilter(*FUEL, uf)
+
+
+def _check(model, rel):
+    assert model.a_air == pytest.approx([-0.7], rel=rel)
+    assert model.b_air[S.d_air:] == pytest.approx([0.02], rel=rel)
+    assert model.a_fuel == pytest.approx([-0.5], rel=rel)
+    assert model.b_fuel[S.d_fuel:] == pytest.approx([-0.06], rel=rel)
+
+
+def test_sensor_lagged_is_the_first_order_lag_from_the_steady_state():
+    u = np.r_[np.full(5, 2.0), np.full(20, 3.0)]
+    s = lag_pole(0.1, T)
+    assert s == pytest.approx(math.exp(-1.0))
+    expected = 2.0 + lfilter([1 - s], [1, -s], u - 2.0)
+    np.testing.assert_allclose(sensor_lagged(u, s), expected, rtol=0, atol=1e-15)
+    assert sensor_lagged(u, 0.0) is u
+    assert lag_pole(0.0, T) == 0.0
+
+
+def test_inputs_through_the_sensor_lag_give_the_paths_without_it():
+    """Lambda read through a 0.1 s lag: fitted on the lagged inputs, the model is the paths
+    themselves to 1e-6 (no noise); fitted on the raw inputs, a first-order structure cannot
+    hold the lag (the air pole comes out elsewhere)."""
+    rng = np.random.default_rng(3)
+    s = lag_pole(0.1, T)
+    raw, lagged = [], []
+    for _ in range(6):
+        ua, uf = _inputs(rng, 400)
+        y = sensor_lagged(_truth(ua, uf), s)
+        raw.append(Record(ua=ua, uf=uf, y=y, start=30))
+        lagged.append(Record(ua=sensor_lagged(ua, s), uf=sensor_lagged(uf, s), y=y, start=30))
+    _check(fit_two_input(lagged, S, sample_time=T), rel=1e-6)
+    plain = fit_two_input(raw, S, sample_time=T)
+    assert abs(plain.a_air[0] + 0.7) > 0.01
+
+
+def test_estimated_initial_state_recovers_stretches_cut_in_a_transient():
+    """Stretches cut from a long run in the middle of its transients, without warm-up: from
+    the steady state the fit is biased; with the initial states estimated it is exact."""
+    rng = np.random.default_rng(5)
+    recs = []
+    for _ in range(8):
+        ua, uf = _inputs(rng, 500)
+        ua[:200] += 1.0  # a large step just before the stretch: the state is far off
+        y = _truth(ua, uf)
+        cut = slice(203, 500)
+        recs.append(Record(ua=ua[cut], uf=uf[cut], y=y[cut] + rng.normal(), start=0))
+    _check(fit_two_input(recs, S, sample_time=T, initial=True), rel=1e-6)
+    plain = fit_two_input(recs, S, sample_time=T)
+    assert abs(plain.gain("air") / (0.02 / 0.3) - 1) > 0.02
+    # the held-out score keeps the plain offsets: an initial state is a fitted parameter
+    e_plain = _residuals((plain.a_air, plain.b_air, plain.a_fuel, plain.b_fuel), recs, True)
+    e_init = _residuals((plain.a_air, plain.b_air, plain.a_fuel, plain.b_fuel), recs, True,
+                        initial=True)
+    assert e_init @ e_init < e_plain @ e_plain
+
+
+def test_initial_and_sensor_settings_are_checked():
+    assert RegionSettings(sensor_tau=0.1).input_lag == 0.1
+    assert RegionSettings(fuel_model="film", sensor_tau=0.1).input_lag == 0.0  # in the film
+    assert RegionSettings().input_lag == 0.0
+    meta = RegionSettings(sensor_tau=0.1, initial=True).to_meta()
+    assert meta["initial"] == "estimate" and meta["input_lag_s"] == 0.1
+    with pytest.raises(DesignError, match="sensor-tau"):
+        RegionSettings(sensor_tau=-0.1)
+    with pytest.raises(DesignError, match="initial"):
+        RegionSettings(initial="yes")
