@@ -18,7 +18,7 @@ Prints, in one run on this machine:
   operating points, where the weights mix models).
 
 Run: ``.venv/bin/python benchmarks/bench_control.py`` (``--route``: the target route only;
-``--route --initial``: its film route with ``identify --initial estimate``)
+``--route --initial``: its film route with ``identify --initial estimate --force``)
 """
 
 from __future__ import annotations
@@ -202,7 +202,9 @@ if __name__ == "__main__":
     if sys.argv[1:] == ["--route"]:
         route("film")
         route("arx")
-    elif sys.argv[1:] == ["--route", "--initial"]:  # identify --initial estimate
-        route("film", ("--initial", "estimate"))
+    elif sys.argv[1:] == ["--route", "--initial"]:
+        # identify --initial estimate; its network's held-out fit on the route's own log is
+        # below 0 % (docs/control.md), so identify needs --force to write it
+        route("film", ("--initial", "estimate", "--force"))
     else:
         main()

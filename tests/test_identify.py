@@ -4,6 +4,7 @@ whole stage on a synthetic drive with known gains, and the command."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -261,6 +262,10 @@ def test_cli_exits_1_below_zero_fit_unless_forced(tmp_path):
     res = CliRunner().invoke(main, [*args, "--force"])
     assert res.exit_code == 0 and out.exists()
     assert math.isfinite(read_network(out).meta["identify"]["fit_percent"])
+    # a network worse than the naive baseline says so on stderr
+    found = re.search(r"network (-?[\d.]+) %, naive global ARX (-?[\d.]+) %", res.output)
+    worse = float(found[1]) < float(found[2])
+    assert ("does worse than the naive global ARX" in res.output) == worse
 
 
 def test_a_mostly_idle_real_log_is_refused_with_its_reasons(tmp_path):
