@@ -103,3 +103,39 @@ def test_initial_and_sensor_settings_are_checked():
         RegionSettings(sensor_tau=-0.1)
     with pytest.raises(DesignError, match="initial"):
         RegionSettings(initial="yes")
+
+
+def test_structure_spread_is_half_the_gain_range_of_the_near_best_candidates():
+    import pandas as pd
+
+    from afrid.identify.twoinput import STRUCTURE_TOL, structure_spread
+
+    table = pd.DataFrame({
+        "ssr_sim": [1.00, 1.05, 1.10, 1.30, 0.90, np.inf],
+        "stable": [True, True, True, True, False, True],
+        "identifiable": [True, True, True, True, True, True],
+        "gain_air": [0.10, 0.14, 0.08, 0.50, 9.0, 9.0],
+        "gain_fuel": [-0.20, -0.22, -0.21, -0.90, 9.0, 9.0],
+    })
+    # admissible: stable, finite, SSR <= 1.1 x 1.00 (the unstable 0.90 does not set the best)
+    assert STRUCTURE_TOL == 0.10
+    got = structure_spread(table)
+    assert got["air"] == pytest.approx((0.14 - 0.08) / 2)
+    assert got["fuel"] == pytest.approx((0.22 - 0.20) / 2)
+    assert structure_spread(table, rel_tol=0.0) == {"air": 0.0, "fuel": 0.0}
+
+
+def test_gain_std_adds_the_structures_part_in_quadrature():
+    from dataclasses import replace
+
+    rng = np.random.default_rng(3)
+    recs = []
+    for _ in range(6):
+        ua, uf = _inputs(rng, 400)
+        y = _truth(ua, uf) + 0.004 * rng.standard_normal(400)
+        recs.append(Record(ua=ua, uf=uf, y=y, start=30))
+    m = fit_two_input(recs, S, sample_time=T)
+    base = m.gain_std("air")
+    wide = replace(m, structure_std={"air": 3 * base})
+    assert wide.gain_std("air") == pytest.approx(math.sqrt(10) * base)
+    assert wide.gain_std("fuel") == m.gain_std("fuel")

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ from .facts import EngineFacts
 from .regions import GridPoint
 from .twoinput import (
     MAX_TIME_CONSTANT,
+    STRUCTURE_TOL,
     Record,
     TwoInputModel,
     _residuals,
@@ -43,6 +44,7 @@ from .twoinput import (
     pole_limit,
     search_two_input,
     sensor_lagged,
+    structure_spread,
 )
 
 __all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
@@ -180,9 +182,14 @@ def _advice(path: str) -> str:
 
 def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
                 settings: RegionSettings) -> str | None:
-    g, sd = joint.gain(path), joint.gain_std(path)
+    # the estimate's own interval decides; the structures' spread widens what is reported
+    # (a model whose gain the structures disagree on still predicts lambda, and the network
+    # without it would extrapolate there from its neighbours)
+    g, sd = joint.gain(path), joint.gain_std_estimate(path)
     unit = "%" if path == "air" else "ms"
-    detail = (f"static gain {g:+.4g} +- {Z95 * sd:.2g} per {unit} (95 %), input std "
+    detail = (f"static gain {g:+.4g} +- {Z95 * sd:.2g} per {unit} (95 %, the estimate's; "
+              f"the structures within {100 * STRUCTURE_TOL:g} % of the best SSR differ by +-"
+              f"{joint.structure_std.get(path, 0.0):.2g}), input std "
               f"{figures[f'{path}_input_std']:.3g} {unit}, corr(tr, fp) "
               f"{figures['input_correlation']:+.2f}, condition number {joint.cond:.3g}, "
               f"{figures['seconds']:.1f} s")
@@ -212,9 +219,13 @@ def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
     # the covariance of [a, b (free)] with b in the model's units (sign and mass scale)
     unit = np.r_[np.ones(a.size), np.full(joint.path_cov(path).shape[0] - a.size, sign * scale)]
     cov = joint.path_cov(path) * np.outer(unit, unit)
+    g_struct = joint.structure_std.get(path, 0.0)
     q = {**quality, "a_std": a_std.tolist(), "b_std": (scale * b_std).tolist(),
          "gain": sign * scale * g_rel, "gain_std": scale * g_rel_sd,
-         "gain_rel": g_rel, "gain_rel_std": g_rel_sd, "max_pole": joint.max_pole(path),
+         "gain_rel": g_rel, "gain_rel_std": g_rel_sd,
+         "gain_std_structure": scale * g_struct, "gain_rel_std_structure": g_struct,
+         "gain_std_estimate": scale * joint.gain_std_estimate(path),
+         "max_pole": joint.max_pole(path),
          "cov": cov.reshape(-1).tolist()}
     if path == "fuel" and joint.film:
         f = joint.film
@@ -276,6 +287,7 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
                                   initial=settings.initial)
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
+    joint = replace(joint, structure_std=structure_spread(candidates))
     figures: dict[str, Any] = {
         "sample_time": ts,
         "seconds": in_stretches, "air_input_std": _within_std(records, "ua"),

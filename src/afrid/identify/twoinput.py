@@ -57,7 +57,7 @@ from ..wallfilm import film_arx
 
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
            "Structure", "TwoInputModel", "search_two_input", "lag_pole", "sensor_lagged",
-           "fit_two_input", "simulate_record",
+           "fit_two_input", "simulate_record", "structure_spread", "STRUCTURE_TOL",
            "fit_percent", "fit_film_fuel", "FILM_TAUS", "FILM_FRACS"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
@@ -69,6 +69,10 @@ JACKKNIFE_GROUPS = 8
 #: mode is drift fitted as dynamics (on the virtual car a model with a pole at 0.99 took
 #: four fifths of the blended steady state away from its neighbours, Eq. 9)
 MAX_TIME_CONSTANT = 2.0
+#: candidates of the structure search whose free-run SSR is within this fraction of the best
+#: are taken as equally supported by the data: half the range of their static gains is the
+#: structure's part of a gain's standard deviation (:func:`structure_spread`)
+STRUCTURE_TOL = 0.10
 #: most selection samples a structure search simulates (the choice needs no more; the cost
 #: of the search grows with them: 1 h of log otherwise takes a minute)
 SEARCH_SAMPLES = 3000
@@ -143,6 +147,8 @@ class TwoInputModel:
     cond: float
     jackknife: Mapping[str, float] = field(default_factory=dict)
     film: Mapping[str, float] = field(default_factory=dict)
+    #: the structure's part of each static gain's standard deviation (:func:`structure_spread`)
+    structure_std: Mapping[str, float] = field(default_factory=dict)
 
     def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
@@ -169,8 +175,14 @@ class TwoInputModel:
         return float(b.sum() / (1.0 + a.sum()))
 
     def gain_std(self, path: str) -> float:
-        """Standard deviation of :meth:`gain`: the delta method on ``cov``, or the jackknife
-        over groups of records where that is larger (:func:`_jackknife`)."""
+        """Standard deviation of :meth:`gain`: :meth:`gain_std_estimate` and, in quadrature,
+        the structure's (:attr:`structure_std`)."""
+        return math.hypot(self.gain_std_estimate(path), self.structure_std.get(path, 0.0))
+
+    def gain_std_estimate(self, path: str) -> float:
+        """Standard deviation of :meth:`gain` within the structure: the delta method on
+        ``cov``, or the jackknife over groups of records where that is larger
+        (:func:`_jackknife`)."""
         return max(self.gain_std_sandwich(path), self.jackknife.get(path, 0.0))
 
     def gain_std_sandwich(self, path: str) -> float:
@@ -400,8 +412,12 @@ class _Search:
         theta, cond = _arx_theta(self.r_full, s, self.ny_max, self.nb_max)
         ident = bool(np.all(np.isfinite(theta)))
         ssr, pole = math.inf, math.nan
+        gains = {"gain_air": math.nan, "gain_fuel": math.nan}
         if ident:
             coef = _split(theta, s)
+            den = 1.0 + coef[0].sum()
+            gains = {f"gain_{p}": float(b.sum() / den) for p, b in zip(INPUTS, coef[1::2],
+                                                                        strict=True)}
             pole = float(np.max(np.abs(np.roots(np.r_[1.0, coef[0]]))))
             if pole < self.pole_limit:
                 e = _residuals(coef, self.sel, self.offsets)
@@ -409,7 +425,7 @@ class _Search:
         return {"ny": s.ny, "nu_air": s.nu_air, "d_air": s.d_air, "nu_fuel": s.nu_fuel,
                 "d_fuel": s.d_fuel, "n_params": s.n_params, "ssr_sim": ssr, "cond": cond,
                 "max_pole": pole, "stable": ident and pole < self.pole_limit,
-                "identifiable": ident}
+                "identifiable": ident, **gains}
 
 
 def search_two_input(
@@ -484,6 +500,24 @@ def search_two_input(
     chosen = Structure(**{k: int(row[k]) for k in ("ny", "nu_air", "d_air", "nu_fuel",
                                                    "d_fuel")})
     return chosen, table.sort_values("ssr_sim").reset_index(drop=True)
+
+
+def structure_spread(table: pd.DataFrame, rel_tol: float = STRUCTURE_TOL) -> dict[str, float]:
+    """Half the range of each path's static gain over the search's candidates (``table`` of
+    :func:`search_two_input`) that are stable and identifiable with a free-run SSR within
+    ``rel_tol`` of the best.
+
+    The data support those structures about equally, and a low-order model's static gain is
+    an extrapolation of the frequency band the inputs excite (a drive's throttle wander, a
+    trim PRBS): where the candidates disagree on it, the data do not determine it, whatever
+    the covariance of one structure says. On the virtual car this is most of what the
+    covariance missed (docs/drive-logs.md).
+    """
+    ok = table[table["stable"] & table["identifiable"] & np.isfinite(table["ssr_sim"])]
+    if ok.empty:
+        return {}
+    adm = ok[ok["ssr_sim"] <= (1.0 + rel_tol) * float(ok["ssr_sim"].min())]
+    return {p: float(np.ptp(adm[f"gain_{p}"].to_numpy()) / 2.0) for p in INPUTS}
 
 
 # --------------------------------------------------------------------------------------------
