@@ -186,7 +186,9 @@ def real_log(tmp: Path) -> None:
     if res.network is None:
         for f in res.regions:
             print(f"- {f.point.describe()}: {f.seconds:.1f} s: {f.reasons.get('air', '')}")
-        print(f"\nrefused (exit 1 in the command): {res.meta['error']}")
+        be = res.baseline_evaluation
+        print(f"\nrefused (exit 1 in the command): {res.meta['error']}; naive ARX on the "
+              f"held-out 30 %: {be.fit_percent if be else math.nan:.1f} %")
         return
     for f in res.regions:
         got = [p for p in ("air", "fuel") if f.models.get(p) is not None]

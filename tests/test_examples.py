@@ -75,7 +75,7 @@ def _folder(demo: Path, name: str) -> Path:
 
 def _commands_of(text: str, indent: int = 0) -> list[tuple[str, str | None]]:
     """Command lines (continuations joined) of an example block or of Markdown code blocks
-    (``indent`` 4), each with the ``Error:`` line shown after it, if any."""
+    (``indent`` 4), each with the ``Error:`` line shown in the output after it, if any."""
     out: list[tuple[str, str | None]] = []
     lines = text.splitlines()
     i = 0
@@ -90,8 +90,15 @@ def _commands_of(text: str, indent: int = 0) -> list[tuple[str, str | None]]:
             while line.endswith("\\"):
                 i += 1
                 line = line[:-1] + " " + lines[i].strip()
-            nxt = lines[i + 1].strip() if i + 1 < len(lines) else ""
-            out.append((line, nxt if nxt.startswith("Error:") else None))
+            # the refusal shown: an ``Error:`` line among the output lines that follow
+            error, j = None, i + 1
+            while j < len(lines) and lines[j].strip() and not lines[j].strip().startswith(
+                    ("afrid ", "$ ")):
+                if lines[j].strip().startswith("Error:"):
+                    error = lines[j].strip()
+                    break
+                j += 1
+            out.append((line, error))
         i += 1
     return out
 

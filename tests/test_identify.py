@@ -285,7 +285,13 @@ def test_a_mostly_idle_real_log_is_refused_with_its_reasons(tmp_path):
     assert res.exit_code == 1 and not out.exists()
     assert "no region gave an air-path model" in res.output
     assert "lambda at sensor limit" in res.output  # pinned at 0.503 on this log
-    assert "none" in (tmp_path / "rep" / "report.md").read_text()
+    report = (tmp_path / "rep" / "report.md").read_text()
+    assert "none" in report
+    # the naive baseline is still fitted and scored on the held-out 30 %: measured -17.8 %,
+    # worse than the mean, so a black box does no better on this log
+    found = re.search(r"no network; naive global ARX (-?[\d.]+) %", res.output)
+    assert found and float(found[1]) == pytest.approx(-17.8, abs=0.5)
+    assert "| naive global ARX (MAP and fp to lambda) | -17.8 |" in report
 
 
 # --- the film as the fuel path (--fuel-model film) ------------------------------------------

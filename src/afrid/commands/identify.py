@@ -176,6 +176,10 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
         for path, why in r.reasons.items():
             info(f"    {path}: {why}")
     if result.network is None:
+        be = result.baseline_evaluation
+        if be is not None:
+            info(f"held-out free-run fit of lambda ({result.holdout_source}, {be.seconds:.1f} "
+                 f"s): no network; naive global ARX {be.fit_percent:.1f} %")
         if report_dir is not None:
             _write_report(result, report_dir)
         raise IdentificationError(result.meta["error"])

@@ -202,17 +202,8 @@ def identify_network(
                    for p in ("air", "fuel")):
                 fits[h] = refit
     delta = max(int(round(DELTA_SECONDS / ts)), 0)
-    try:
-        network = _assemble(fits, delta, lth)
-    except IdentificationError as exc:
-        # no network, but the regions and the reasons are the answer: the caller reports them
-        return Identified(
-            network=None, regions=tuple(fits), grid=grid, grid_source=source,
-            logs=tuple(logs), holdout_logs=tuple(ho_logs), holdout_source=ho_source,
-            evaluation=None, baseline=None, baseline_evaluation=None,
-            ceiling=(math.nan, math.nan, True), facts=facts, meta={"error": str(exc)})
-    evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm,
-                                  sensor_tau=settings.input_lag)
+    # the naive baseline on the same data, also where no network can be assembled: what a
+    # black box gives on this log is part of the answer either way
     try:
         baseline = fit_baseline(logs, train, warm=settings.warm,
                                 d_max=max(1, int(round(settings.d_max_seconds / ts))))
@@ -220,6 +211,17 @@ def identify_network(
     except IdentificationError as exc:
         warnings.warn(f"the naive baseline could not be fitted: {exc}", stacklevel=2)
         baseline, base_eval = None, None
+    try:
+        network = _assemble(fits, delta, lth)
+    except IdentificationError as exc:
+        # no network, but the regions and the reasons are the answer: the caller reports them
+        return Identified(
+            network=None, regions=tuple(fits), grid=grid, grid_source=source,
+            logs=tuple(logs), holdout_logs=tuple(ho_logs), holdout_source=ho_source,
+            evaluation=None, baseline=baseline, baseline_evaluation=base_eval,
+            ceiling=(math.nan, math.nan, True), facts=facts, meta={"error": str(exc)})
+    evaluation = evaluate_network(network, ho_logs, ho, reg_ho, warm=settings.warm,
+                                  sensor_tau=settings.input_lag)
     ceiling = noise_ceiling(evaluation, sigma_noise)
     result = Identified(
         network=network, regions=tuple(fits), grid=grid, grid_source=source,
