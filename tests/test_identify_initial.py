@@ -139,3 +139,20 @@ def test_gain_std_adds_the_structures_part_in_quadrature():
     wide = replace(m, structure_std={"air": 3 * base})
     assert wide.gain_std("air") == pytest.approx(math.sqrt(10) * base)
     assert wide.gain_std("fuel") == m.gain_std("fuel")
+
+
+def test_gain_band_takes_a_wider_gain_std_the_model_carries():
+    from afrid.model import LocalARX
+    from afrid.uncertainty import gain_band
+
+    q = {"cov": [1e-4, 0.0, 0.0, 1e-4]}
+    m = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=0, y_e=0, ne_e=1000, tr_e=4, quality=q)
+    delta = gain_band(m)
+    assert delta.upper - delta.value == pytest.approx(0.0877, abs=1e-4)
+    wide = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=0, y_e=0, ne_e=1000, tr_e=4,
+                    quality={**q, "gain_std": 0.5})
+    band = gain_band(wide)
+    assert band.upper - band.value == pytest.approx(1.959964 * 0.5, rel=1e-5)
+    narrow = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=0, y_e=0, ne_e=1000, tr_e=4,
+                      quality={**q, "gain_std": 0.001})
+    assert gain_band(narrow).upper == pytest.approx(delta.upper)

@@ -95,7 +95,10 @@ def delta_band(func: Callable[[np.ndarray], np.ndarray], theta: np.ndarray, cov:
 
 
 def gain_band(model: LocalARX, level: float = DEFAULT_LEVEL) -> Band:
-    """Static gain ``sum b / (1 + sum a)`` with its band.
+    """Static gain ``sum b / (1 + sum a)`` with its band: the delta method on the
+    covariance, or, where the model carries a wider ``quality["gain_std"]`` (``afrid
+    identify``'s: the jackknife over the region's visits and the spread over the structures
+    the data support), ``z gain_std``.
 
     Examples
     --------
@@ -109,7 +112,13 @@ def gain_band(model: LocalARX, level: float = DEFAULT_LEVEL) -> Band:
         a, b = _with_theta(model, theta)
         return float(np.sum(b) / (1.0 + np.sum(a)))
 
-    return delta_band(gain, _theta(model), parameter_covariance(model), level)
+    band = delta_band(gain, _theta(model), parameter_covariance(model), level)
+    sd = model.quality.get("gain_std")
+    half = _z(level) * float(sd) if sd is not None and math.isfinite(float(sd)) else 0.0
+    if half > band.upper - band.value:
+        return Band(value=band.value, lower=band.value - half, upper=band.value + half,
+                    level=level)
+    return band
 
 
 def time_constant_band(model: LocalARX, level: float = DEFAULT_LEVEL) -> Band:
