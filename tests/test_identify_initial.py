@@ -156,3 +156,27 @@ def test_gain_band_takes_a_wider_gain_std_the_model_carries():
     narrow = LocalARX(a=[-0.5], b=[0.0, 1.0], d=1, u_e=0, y_e=0, ne_e=1000, tr_e=4,
                       quality={**q, "gain_std": 0.001})
     assert gain_band(narrow).upper == pytest.approx(delta.upper)
+
+
+@pytest.mark.parametrize(("args", "code", "message"), [
+    (["--ny", "0:2"], 1, "--ny must be >= 1"),
+    (["--nu", "3:1"], 1, "empty range"),
+    (["--nu", "x"], 2, "LO:HI"),
+    (["--sensor-tau", "-1"], 2, "--sensor-tau"),
+    (["--initial", "foo"], 2, "--initial"),
+])
+def test_identify_refuses_bad_search_options(args, code, message, tmp_path):
+    from click.testing import CliRunner
+
+    from afrid.cli import main
+    from afrid.files import write_table
+    from identify_drive import synthetic_drive
+
+    src = tmp_path / "drive.parquet"
+    write_table(synthetic_drive(seed=0, dwell=20, repeats=1).frame, src, kind="signals",
+                meta={"sample_time": 1 / 15})
+    out = tmp_path / "net.parquet"
+    res = CliRunner().invoke(main, ["identify", str(src), "--cylinders", "6", "--displacement",
+                                    "2771", "--injector-flow", "258.64", "--dead-time",
+                                    "0.4033", *args, "-o", str(out)])
+    assert res.exit_code == code and message in res.output and not out.exists()
