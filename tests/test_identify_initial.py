@@ -180,3 +180,29 @@ def test_identify_refuses_bad_search_options(args, code, message, tmp_path):
                                     "2771", "--injector-flow", "258.64", "--dead-time",
                                     "0.4033", *args, "-o", str(out)])
     assert res.exit_code == code and message in res.output and not out.exists()
+
+
+def test_control_design_refuses_models_without_the_sensor_lag(tmp_path):
+    """identify --sensor-tau with the black box writes the paths in front of the sensor
+    (``input_lag_s`` in every model); the lambda loop is designed on what the sensor reads,
+    so control design refuses them with what to do."""
+    from click.testing import CliRunner
+
+    from afrid.cli import main
+    from afrid.files import write_table
+    from afrid.modelfiles import read_network
+    from identify_drive import synthetic_drive
+
+    src = tmp_path / "drive.parquet"
+    write_table(synthetic_drive(seed=0, dwell=40).frame, src, kind="signals",
+                meta={"sample_time": 1 / 15})
+    net, ctl = tmp_path / "net.parquet", tmp_path / "ctl.parquet"
+    res = CliRunner().invoke(main, ["identify", str(src), "--cylinders", "6", "--displacement",
+                                    "2771", "--injector-flow", "258.64", "--dead-time",
+                                    "0.4033", "--sensor-tau", "0.1", "--force", "-o", str(net)])
+    assert res.exit_code == 0, res.output
+    network = read_network(net)
+    assert all(m.quality["input_lag_s"] == 0.1 for m in network.air.models + network.fuel.models)
+    res = CliRunner().invoke(main, ["control", "design", "--model", str(net), "-o", str(ctl)])
+    assert res.exit_code == 1 and "leave the lambda sensor's lag out" in res.output
+    assert not ctl.exists()

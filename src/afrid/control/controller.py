@@ -436,6 +436,13 @@ def design_controller(network: Network, *, pm_min: float = PM_MIN,
     (['OP1', 'OP4', 'OP9'], True)
     """
     fuel = network.path("fuel")
+    lagless = [m.op for m in fuel.models if m.quality.get("input_lag_s")]
+    if lagless:
+        raise ModelError(
+            f"the fuel models {', '.join(lagless)} leave the lambda sensor's lag out (afrid "
+            "identify --sensor-tau with the black box), and the loop is designed on the "
+            "lambda the sensor reads: identify without --sensor-tau, or with --fuel-model "
+            "film --sensor-tau S")
     points = []
     for m in fuel.models:
         fit = fit_film(m, sensor_tau=film_sensor_tau(m, sensor_tau))

@@ -306,6 +306,8 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
         "fit_percent_selection": figures["fit_selection"], "cond": joint.cond,
         "lambda_e": steady["lambda_e"], "sigma2": joint.sigma2,
     }
+    if settings.input_lag > 0:  # the model is the path in front of the sensor
+        quality["input_lag_s"] = settings.input_lag
     if "fit_holdout" in figures and math.isfinite(figures["fit_holdout"]):
         quality["fit_percent"] = figures["fit_holdout"]
         quality["n_val"] = int(sum(r.n_scored for r in ho))
