@@ -206,3 +206,29 @@ def test_control_design_refuses_models_without_the_sensor_lag(tmp_path):
     res = CliRunner().invoke(main, ["control", "design", "--model", str(net), "-o", str(ctl)])
     assert res.exit_code == 1 and "leave the lambda sensor's lag out" in res.output
     assert not ctl.exists()
+
+
+def test_pooled_visit_std_lends_the_median_jackknife_ratio_to_regions_of_few_visits():
+    from dataclasses import replace
+
+    from afrid.identify.twoinput import pooled_visit_std
+
+    rng = np.random.default_rng(4)
+    recs = []
+    for _ in range(6):
+        ua, uf = _inputs(rng, 400)
+        recs.append(Record(ua=ua, uf=uf, y=_truth(ua, uf) + 0.004 * rng.standard_normal(400),
+                           start=30))
+    m = fit_two_input(recs, S, sample_time=T)
+    sw = {p: m.gain_std_sandwich(p) for p in ("air", "fuel")}
+    a = replace(m, jackknife={"air": 2.0 * sw["air"], "fuel": 3.0 * sw["fuel"]})
+    b = replace(m, jackknife={"air": 0.5 * sw["air"], "fuel": 4.0 * sw["fuel"]})
+    few = replace(m, jackknife={})
+    pooled = pooled_visit_std([a, b, few])
+    # ratios 2, 3, 1 (0.5 counts as 1), 4: median 2.5
+    assert pooled[0] == {} and pooled[1] == {}
+    assert pooled[2]["air"] == pytest.approx(2.5 * sw["air"])
+    wide = replace(few, visit_std_pooled=pooled[2])
+    assert wide.gain_std("air") == pytest.approx(2.5 * sw["air"])
+    assert wide.gain_std_estimate("air") == pytest.approx(sw["air"])  # refusals: its own
+    assert pooled_visit_std([few, few]) == [{}, {}]

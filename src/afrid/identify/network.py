@@ -26,6 +26,7 @@ from .evaluate import Baseline, Evaluation, evaluate_network, fit_baseline, nois
 from .facts import EngineFacts
 from .local import Z95, RegionFit, RegionSettings, fit_region
 from .regions import GridPoint, assign_regions, occupancy_grid, steady_speed, validity_widths
+from .twoinput import pooled_visit_std
 
 __all__ = ["DELTA_SECONDS", "Identified", "identify_network"]
 
@@ -103,6 +104,32 @@ def _assemble(fits: Sequence[RegionFit], delta: int, lth: float) -> Network:
         warnings.warn(f"{exc}; using each model's own (Eq. 10) offsets", stacklevel=3)
         return assemble_network(models, delta=delta, overrides=overrides, offsets="local",
                                 lth=lth)
+
+
+def _pool_visits(fits: list[RegionFit]) -> list[RegionFit]:
+    """Regions of fewer than three visits get the visit-to-visit part of their gains'
+    intervals from the others (:func:`~afrid.identify.twoinput.pooled_visit_std`). It widens
+    what is reported; the refusals stay the region's own evidence."""
+    joints = [f.joint for f in fits if f.joint is not None]
+    pooled = iter(pooled_visit_std(joints))
+    out = []
+    for f in fits:
+        extra = next(pooled) if f.joint is not None else {}
+        if not extra:
+            out.append(f)
+            continue
+        joint = replace(f.joint, visit_std_pooled=extra)
+        models = {}
+        for path, m in f.models.items():
+            if m is not None:
+                q = m.quality
+                scale = q["gain_std"] / q["gain_rel_std"] if q["gain_rel_std"] > 0 else 0.0
+                rel = joint.gain_std(path)
+                m = replace(m, quality={**q, "gain_std": scale * rel, "gain_rel_std": rel,
+                                        "gain_std_visits_pooled": scale * extra[path]})
+            models[path] = m
+        out.append(replace(f, joint=joint, models=models))
+    return out
 
 
 def _region_of(logs: Sequence[DriveLog], grid: Sequence[GridPoint]) -> list[np.ndarray]:
@@ -201,6 +228,7 @@ def identify_network(
             if all(refit.models.get(p) is not None or f.models.get(p) is None
                    for p in ("air", "fuel")):
                 fits[h] = refit
+    fits = _pool_visits(fits)
     delta = max(int(round(DELTA_SECONDS / ts)), 0)
     # the naive baseline on the same data, also where no network can be assembled: what a
     # black box gives on this log is part of the answer either way

@@ -58,6 +58,7 @@ from ..wallfilm import film_arx
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
            "Structure", "TwoInputModel", "search_two_input", "lag_pole", "sensor_lagged",
            "fit_two_input", "simulate_record", "structure_spread", "STRUCTURE_TOL",
+           "pooled_visit_std",
            "fit_percent", "fit_film_fuel", "FILM_TAUS", "FILM_FRACS"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
@@ -149,6 +150,9 @@ class TwoInputModel:
     film: Mapping[str, float] = field(default_factory=dict)
     #: the structure's part of each static gain's standard deviation (:func:`structure_spread`)
     structure_std: Mapping[str, float] = field(default_factory=dict)
+    #: where the records are too few for the jackknife over visits: the visit-to-visit
+    #: standard deviation pooled from the log's other regions (:func:`pooled_visit_std`)
+    visit_std_pooled: Mapping[str, float] = field(default_factory=dict)
 
     def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
@@ -175,9 +179,11 @@ class TwoInputModel:
         return float(b.sum() / (1.0 + a.sum()))
 
     def gain_std(self, path: str) -> float:
-        """Standard deviation of :meth:`gain`: :meth:`gain_std_estimate` and, in quadrature,
-        the structure's (:attr:`structure_std`)."""
-        return math.hypot(self.gain_std_estimate(path), self.structure_std.get(path, 0.0))
+        """Standard deviation of :meth:`gain`: :meth:`gain_std_estimate` (or the pooled
+        visit-to-visit one, :attr:`visit_std_pooled`, where larger) and, in quadrature, the
+        structure's (:attr:`structure_std`)."""
+        within = max(self.gain_std_estimate(path), self.visit_std_pooled.get(path, 0.0))
+        return math.hypot(within, self.structure_std.get(path, 0.0))
 
     def gain_std_estimate(self, path: str) -> float:
         """Standard deviation of :meth:`gain` within the structure: the delta method on
@@ -660,6 +666,21 @@ def _group_std(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int],
             moves[p].append(float(grad @ step))
     return {p: float(math.sqrt((g - 1) / g * np.sum((np.asarray(v) - np.mean(v)) ** 2)))
             for p, v in moves.items()}
+
+
+def pooled_visit_std(models: Sequence[TwoInputModel]) -> list[dict[str, float]]:
+    """For each model without a jackknife over visits (fewer than three records), the
+    visit-to-visit standard deviation of its gains pooled from the others: its sandwich
+    standard deviation times the median of ``jackknife / sandwich`` (at least 1) over the
+    models that have one. Returns one dict per model (empty where it has its own, or no
+    model has one)."""
+    ratios = [max(m.jackknife[p] / sw, 1.0) for m in models for p in INPUTS
+              if p in m.jackknife and (sw := m.gain_std_sandwich(p)) > 0]
+    if not ratios:
+        return [{} for _ in models]
+    r = float(np.median(ratios))
+    return [{} if m.jackknife else {p: r * m.gain_std_sandwich(p) for p in INPUTS}
+            for m in models]
 
 
 def _gain_gradient(model: TwoInputModel, path: str) -> np.ndarray:
