@@ -232,3 +232,31 @@ def test_pooled_visit_std_lends_the_median_jackknife_ratio_to_regions_of_few_vis
     assert wide.gain_std("air") == pytest.approx(2.5 * sw["air"])
     assert wide.gain_std_estimate("air") == pytest.approx(sw["air"])  # refusals: its own
     assert pooled_visit_std([few, few]) == [{}, {}]
+
+
+def test_fuel_following_is_the_static_gain_of_fuel_on_the_throttle():
+    """uf = 0.8 (lagged throttle) + exogenous noise: the regression's static gain is 0.8;
+    the air gain's standard deviation then holds |k| times the fuel gain's."""
+    from dataclasses import replace
+
+    from afrid.identify.twoinput import fuel_following
+
+    rng = np.random.default_rng(8)
+    recs = []
+    for _ in range(6):
+        ua = np.repeat(rng.choice([-0.3, 0.3], 41), 10)[:400]
+        uf = 0.8 * lfilter([0.0, 0.0, 0.5, 0.5], [1.0], ua) + 0.01 * rng.standard_normal(400)
+        recs.append(Record(ua=ua, uf=uf, y=np.zeros(400), start=30))
+    assert fuel_following(recs, 10) == pytest.approx(0.8, abs=0.01)
+    assert fuel_following(recs[:1], 300) == 0.0  # too short for its lags
+    rng = np.random.default_rng(3)
+    fit_recs = []
+    for _ in range(6):
+        ua, uf = _inputs(rng, 400)
+        fit_recs.append(Record(ua=ua, uf=uf, y=_truth(ua, uf) + 0.004 * rng.standard_normal(400),
+                               start=30))
+    m = fit_two_input(fit_recs, S, sample_time=T)
+    f = replace(m, following_std={"air": 2.0 * m.gain_std("fuel")})
+    assert f.gain_std("air") == pytest.approx(math.hypot(m.gain_std("air"),
+                                                         2.0 * m.gain_std("fuel")))
+    assert f.gain_std_estimate("air") == m.gain_std_estimate("air")  # refusals: unchanged

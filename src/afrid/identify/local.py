@@ -31,6 +31,7 @@ from .data import DriveLog, stretches, warm_start
 from .facts import EngineFacts
 from .regions import GridPoint
 from .twoinput import (
+    FOLLOWING_SECONDS,
     MAX_TIME_CONSTANT,
     STRUCTURE_TOL,
     Record,
@@ -40,6 +41,7 @@ from .twoinput import (
     fit_film_fuel,
     fit_percent,
     fit_two_input,
+    fuel_following,
     lag_pole,
     pole_limit,
     search_two_input,
@@ -225,6 +227,7 @@ def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
          "gain_rel": g_rel, "gain_rel_std": g_rel_sd,
          "gain_std_structure": scale * g_struct, "gain_rel_std_structure": g_struct,
          "gain_std_estimate": scale * joint.gain_std_estimate(path),
+         "gain_std_following": scale * joint.following_std.get(path, 0.0),
          "max_pole": joint.max_pole(path),
          "cov": cov.reshape(-1).tolist()}
     if path == "fuel" and joint.film:
@@ -288,13 +291,15 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     joint = replace(joint, structure_std=structure_spread(candidates))
+    following = fuel_following(records, max(int(round(FOLLOWING_SECONDS / ts)), 1))
+    joint = replace(joint, following_std={"air": abs(following) * joint.gain_std("fuel")})
     figures: dict[str, Any] = {
         "sample_time": ts,
         "seconds": in_stretches, "air_input_std": _within_std(records, "ua"),
         "fuel_input_std": _within_std(records, "uf"),
         "input_correlation": _input_correlation(records),
         "fit_selection": float(candidates.loc[candidates["chosen"], "fit_percent"].iloc[0]),
-        "method": joint.method, "stretches": len(records),
+        "method": joint.method, "stretches": len(records), "fuel_following": following,
     }
     ho = region_records(holdout_logs, holdout, steady, min_stretch=n_min, warm=warm,
                         input_pole=pole)

@@ -58,7 +58,7 @@ from ..wallfilm import film_arx
 __all__ = ["HAC_SECONDS", "JACKKNIFE_GROUPS", "MAX_TIME_CONSTANT", "pole_limit", "Record",
            "Structure", "TwoInputModel", "search_two_input", "lag_pole", "sensor_lagged",
            "fit_two_input", "simulate_record", "structure_spread", "STRUCTURE_TOL",
-           "pooled_visit_std",
+           "pooled_visit_std", "fuel_following", "FOLLOWING_SECONDS",
            "fit_percent", "fit_film_fuel", "FILM_TAUS", "FILM_FRACS"]
 
 #: Bartlett window of the residual autocorrelation in the covariance [s]
@@ -74,6 +74,8 @@ MAX_TIME_CONSTANT = 2.0
 #: are taken as equally supported by the data: half the range of their static gains is the
 #: structure's part of a gain's standard deviation (:func:`structure_spread`)
 STRUCTURE_TOL = 0.10
+#: the lags of :func:`fuel_following` [s]: the ECU's fuel follows the air within a second
+FOLLOWING_SECONDS = 1.0
 #: most selection samples a structure search simulates (the choice needs no more; the cost
 #: of the search grows with them: 1 h of log otherwise takes a minute)
 SEARCH_SAMPLES = 3000
@@ -153,6 +155,9 @@ class TwoInputModel:
     #: where the records are too few for the jackknife over visits: the visit-to-visit
     #: standard deviation pooled from the log's other regions (:func:`pooled_visit_std`)
     visit_std_pooled: Mapping[str, float] = field(default_factory=dict)
+    #: the fuel path's uncertainty carried into the air gain by the ECU's fuel following
+    #: (:func:`fuel_following`): ``{"air": |k| gain_std("fuel")}``
+    following_std: Mapping[str, float] = field(default_factory=dict)
 
     def coefficients(self, path: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.a_air, self.b_air) if path == "air" else (self.a_fuel, self.b_fuel)
@@ -181,9 +186,11 @@ class TwoInputModel:
     def gain_std(self, path: str) -> float:
         """Standard deviation of :meth:`gain`: :meth:`gain_std_estimate` (or the pooled
         visit-to-visit one, :attr:`visit_std_pooled`, where larger) and, in quadrature, the
-        structure's (:attr:`structure_std`)."""
+        structure's (:attr:`structure_std`) and the one the fuel following carries
+        (:attr:`following_std`): separate sources of error."""
         within = max(self.gain_std_estimate(path), self.visit_std_pooled.get(path, 0.0))
-        return math.hypot(within, self.structure_std.get(path, 0.0))
+        return math.hypot(within, self.structure_std.get(path, 0.0),
+                          self.following_std.get(path, 0.0))
 
     def gain_std_estimate(self, path: str) -> float:
         """Standard deviation of :meth:`gain` within the structure: the delta method on
@@ -666,6 +673,35 @@ def _group_std(jac: np.ndarray, e: np.ndarray, lengths: Sequence[int],
             moves[p].append(float(grad @ step))
     return {p: float(math.sqrt((g - 1) / g * np.sum((np.asarray(v) - np.mean(v)) ** 2)))
             for p, v in moves.items()}
+
+
+def fuel_following(records: Sequence[Record], lags: int) -> float:
+    """How far the fuel input follows the air input in ``records``: the static gain of a
+    least-squares regression of ``uf`` on ``ua`` and its ``lags`` past samples, each record
+    centred on its own means (the ECU's speed-density fuel follows MAP, which follows the
+    throttle). 0 when the records are too short.
+
+    An air gain read from lambda moves by ``k`` times any error of the fuel gain (the same
+    lambda is explained), so ``|k| gain_std("fuel")`` is a floor of the air gain's standard
+    deviation: on the virtual car the covariance of the joint fit fell below it where the
+    fuel path was hardly determined (docs/drive-logs.md).
+    """
+    rows, rhs = [], []
+    for r in records:
+        n = r.ua.size
+        if n <= 2 * (lags + 1):
+            continue
+        idx = np.arange(lags, n)
+        x = np.column_stack([r.ua[idx - j] for j in range(lags + 1)])
+        rows.append(x - x.mean(axis=0))
+        rhs.append(r.uf[idx] - r.uf[idx].mean())
+    if not rows:
+        return 0.0
+    x, y = np.concatenate(rows), np.concatenate(rhs)
+    if x.shape[0] <= 2 * x.shape[1]:
+        return 0.0
+    beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    return float(beta.sum())
 
 
 def pooled_visit_std(models: Sequence[TwoInputModel]) -> list[dict[str, float]]:
