@@ -57,9 +57,12 @@ def markdown_report(result: Identified, figures: Sequence[str] = ()) -> str:
         out.append(f"| {r.point.op} | {r.point.ne:.0f} | {r.point.tr:.3g} | {r.seconds:.1f} | "
                    f"{r.seconds_holdout:.1f} | {cells[0]} | {cells[1]} | "
                    f"{_f(r.figures.get('fit_holdout'))} | {_f(per.get(h))} |")
-    out += ["", f"Intervals are 95 %: the estimate's and, in quadrature, the spread of the gain "
-            f"over the structures within {100 * STRUCTURE_TOL:g} % of the best free-run SSR. "
-            "A path gets no model where the estimate's own interval does not determine it:",
+    out += ["", "Intervals are 95 %: the estimate's (or, for a region of fewer than three "
+            "visits, the visit-to-visit one pooled from the others) and, in quadrature, the "
+            f"spread of the gain over the structures within {100 * STRUCTURE_TOL:g} % of the "
+            "best free-run SSR and, for the air path, the fuel path's uncertainty its "
+            "following carries. A path gets no model where the estimate's own interval does "
+            "not determine it:",
             ""] + (refusals or ["- every region has both models"]) + [""]
     ev, be = result.evaluation, result.baseline_evaluation
     ceiling, sigma, estimated = result.ceiling
