@@ -38,6 +38,17 @@ def _truth(ua, uf):
     return lfilter(*AIR, ua) + lfilter(*FUEL, uf)
 
 
+def _noisy_records(seed, n_records=6, n=400):
+    """Records of the known system with 0.004 of white noise on the output."""
+    rng = np.random.default_rng(seed)
+    recs = []
+    for _ in range(n_records):
+        ua, uf = _inputs(rng, n)
+        recs.append(Record(ua=ua, uf=uf, y=_truth(ua, uf) + 0.004 * rng.standard_normal(n),
+                           start=30))
+    return recs
+
+
 def _check(model, rel):
     assert model.a_air == pytest.approx([-0.7], rel=rel)
     assert model.b_air[S.d_air:] == pytest.approx([0.02], rel=rel)
@@ -128,13 +139,7 @@ def test_structure_spread_is_half_the_gain_range_of_the_near_best_candidates():
 def test_gain_std_adds_the_structures_part_in_quadrature():
     from dataclasses import replace
 
-    rng = np.random.default_rng(3)
-    recs = []
-    for _ in range(6):
-        ua, uf = _inputs(rng, 400)
-        y = _truth(ua, uf) + 0.004 * rng.standard_normal(400)
-        recs.append(Record(ua=ua, uf=uf, y=y, start=30))
-    m = fit_two_input(recs, S, sample_time=T)
+    m = fit_two_input(_noisy_records(3), S, sample_time=T)
     base = m.gain_std("air")
     wide = replace(m, structure_std={"air": 3 * base})
     assert wide.gain_std("air") == pytest.approx(math.sqrt(10) * base)
@@ -213,13 +218,7 @@ def test_pooled_visit_std_lends_the_median_jackknife_ratio_to_regions_of_few_vis
 
     from afrid.identify.twoinput import pooled_visit_std
 
-    rng = np.random.default_rng(4)
-    recs = []
-    for _ in range(6):
-        ua, uf = _inputs(rng, 400)
-        recs.append(Record(ua=ua, uf=uf, y=_truth(ua, uf) + 0.004 * rng.standard_normal(400),
-                           start=30))
-    m = fit_two_input(recs, S, sample_time=T)
+    m = fit_two_input(_noisy_records(4), S, sample_time=T)
     sw = {p: m.gain_std_sandwich(p) for p in ("air", "fuel")}
     a = replace(m, jackknife={"air": 2.0 * sw["air"], "fuel": 3.0 * sw["fuel"]})
     b = replace(m, jackknife={"air": 0.5 * sw["air"], "fuel": 4.0 * sw["fuel"]})
@@ -249,13 +248,7 @@ def test_fuel_following_is_the_static_gain_of_fuel_on_the_throttle():
         recs.append(Record(ua=ua, uf=uf, y=np.zeros(400), start=30))
     assert fuel_following(recs, 10) == pytest.approx(0.8, abs=0.01)
     assert fuel_following(recs[:1], 300) == 0.0  # too short for its lags
-    rng = np.random.default_rng(3)
-    fit_recs = []
-    for _ in range(6):
-        ua, uf = _inputs(rng, 400)
-        fit_recs.append(Record(ua=ua, uf=uf, y=_truth(ua, uf) + 0.004 * rng.standard_normal(400),
-                               start=30))
-    m = fit_two_input(fit_recs, S, sample_time=T)
+    m = fit_two_input(_noisy_records(3), S, sample_time=T)
     f = replace(m, following_std={"air": 2.0 * m.gain_std("fuel")})
     assert f.gain_std("air") == pytest.approx(math.hypot(m.gain_std("air"),
                                                          2.0 * m.gain_std("fuel")))

@@ -97,8 +97,8 @@ def delta_band(func: Callable[[np.ndarray], np.ndarray], theta: np.ndarray, cov:
 def gain_band(model: LocalARX, level: float = DEFAULT_LEVEL) -> Band:
     """Static gain ``sum b / (1 + sum a)`` with its band: the delta method on the
     covariance, or, where the model carries a wider ``quality["gain_std"]`` (``afrid
-    identify``'s: the jackknife over the region's visits and the spread over the structures
-    the data support), ``z gain_std``.
+    identify``'s, with the parts one covariance does not show: docs/drive-logs.md),
+    ``z gain_std``.
 
     Examples
     --------

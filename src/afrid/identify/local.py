@@ -184,9 +184,9 @@ def _advice(path: str) -> str:
 
 def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
                 settings: RegionSettings) -> str | None:
-    # the estimate's own interval decides; the structures' spread widens what is reported
-    # (a model whose gain the structures disagree on still predicts lambda, and the network
-    # without it would extrapolate there from its neighbours)
+    # the estimate's own interval decides; the structures', the pooled visits' and the fuel
+    # following's parts widen only what is reported (such a model still predicts lambda, and
+    # the network without it would extrapolate there from its neighbours)
     g, sd = joint.gain(path), joint.gain_std_estimate(path)
     unit = "%" if path == "air" else "ms"
     detail = (f"static gain {g:+.4g} +- {Z95 * sd:.2g} per {unit} (95 %, the estimate's; "

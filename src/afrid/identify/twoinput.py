@@ -274,11 +274,15 @@ def _residuals(coef: tuple[np.ndarray, ...], records: Sequence[Record] | _Batch,
         e = b.y - _path_response(coef[0], coef[1], b.ua) - _path_response(coef[2], coef[3],
                                                                           b.uf)
         if initial:
-            dens = [coef[0]] if np.array_equal(coef[0], coef[2]) else [coef[0], coef[2]]
-            e = _initial_projected(e, b, dens)
+            e = _initial_projected(e, b, _denominators(coef))
         elif offsets:
             e = e - (np.where(b.scored, e, 0.0).sum(axis=1) / np.maximum(b.counts, 1))[:, None]
     return e[b.scored]
+
+
+def _denominators(coef: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """The paths' distinct denominators (the ARX stage's are one, shared)."""
+    return [coef[0]] if np.array_equal(coef[0], coef[2]) else [coef[0], coef[2]]
 
 
 def _free_responses(b: _Batch, dens: Sequence[np.ndarray]) -> np.ndarray:
@@ -613,9 +617,8 @@ def _sandwich(wrap, z: np.ndarray, batch: _Batch, offsets: bool, sample_time: fl
     of freedom, for the coefficients ``wrap(z)`` (``singular`` begins the error's message)."""
     e = _residuals(wrap(z), batch, offsets, initial)
     jac = _jacobian(lambda q: _residuals(wrap(q), batch, offsets, initial), z, e)
-    coef = wrap(z)
-    per_record = (1 + coef[0].size + (0 if np.array_equal(coef[0], coef[2]) else coef[2].size)
-                  if initial else 1)
+    # per record: the offset, and with ``initial`` one free response per denominator order
+    per_record = 1 + (sum(a.size for a in _denominators(wrap(z))) if initial else 0)
     n_off = batch.counts.size * per_record if offsets or initial else 0
     dof = max(e.size - z.size - n_off, 1)
     window = max(1, int(round(HAC_SECONDS / sample_time)))
@@ -682,9 +685,10 @@ def fuel_following(records: Sequence[Record], lags: int) -> float:
     throttle). 0 when the records are too short.
 
     An air gain read from lambda moves by ``k`` times any error of the fuel gain (the same
-    lambda is explained), so ``|k| gain_std("fuel")`` is a floor of the air gain's standard
-    deviation: on the virtual car the covariance of the joint fit fell below it where the
-    fuel path was hardly determined (docs/drive-logs.md).
+    lambda is explained), so ``|k| gain_std("fuel")`` is added in quadrature to the air
+    gain's standard deviation (:attr:`TwoInputModel.following_std`): on the virtual car the
+    air gain's standard deviation fell below it where the fuel path was hardly determined
+    (docs/drive-logs.md).
     """
     rows, rhs = [], []
     for r in records:
