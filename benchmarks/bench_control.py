@@ -18,7 +18,8 @@ Prints, in one run on this machine:
   operating points, where the weights mix models).
 
 Run: ``.venv/bin/python benchmarks/bench_control.py`` (``--route``: the target route only;
-``--route --initial``: its film route with ``identify --initial estimate --force``)
+``--route --initial``: its film route with ``identify --initial estimate --force``;
+``--train-seed N`` with either: the route from the car's drive of seed N, default 1)
 """
 
 from __future__ import annotations
@@ -114,12 +115,13 @@ def main() -> None:
     route("arx")
 
 
-def route(fuel_model: str = "film", options: tuple[str, ...] = ()) -> None:
+def route(fuel_model: str = "film", options: tuple[str, ...] = (), seed: int = 1) -> None:
     """The issue's route through the command line, then the held-out drives in process.
 
     ``fuel_model``: identify's fuel path, ``film`` (the X-tau film, ``--fuel-model film
     --sensor-tau 0.1``) or ``arx`` (the black box, read as a film by the design);
-    ``options``: more of identify's options (``--initial estimate``)."""
+    ``options``: more of identify's options (``--initial estimate``); ``seed``: the training
+    drive's (``--train-seed N``; the held-out drives stay 11-15)."""
     import os
     import re
     import subprocess
@@ -131,7 +133,7 @@ def route(fuel_model: str = "film", options: tuple[str, ...] = ()) -> None:
     exe = os.path.join(os.path.dirname(sys.executable), "afrid")
     with tempfile.TemporaryDirectory() as tmp:
         steps = [
-            ["synth", "--drive", "--film", "--fuel-trim-prbs", "3", "--seed", "1", "-o",
+            ["synth", "--drive", "--film", "--fuel-trim-prbs", "3", "--seed", str(seed), "-o",
              "drive1.mlg"],
             ["import", "drive1.mlg", "--keep", "MAP,Gego,DFCO,CLT", "--rate", "10", "-o",
              "drive1.parquet"],
@@ -199,12 +201,18 @@ def report(title, runs):
 if __name__ == "__main__":
     import sys
 
-    if sys.argv[1:] == ["--route"]:
-        route("film")
-        route("arx")
-    elif sys.argv[1:] == ["--route", "--initial"]:
+    args = sys.argv[1:]
+    seed = 1
+    if "--train-seed" in args:  # the route from another drive of the car
+        at = args.index("--train-seed")
+        seed = int(args[at + 1])
+        del args[at:at + 2]
+    if args == ["--route"]:
+        route("film", seed=seed)
+        route("arx", seed=seed)
+    elif args == ["--route", "--initial"]:
         # identify --initial estimate; its network's held-out fit on the route's own log is
         # below 0 % (docs/control.md), so identify needs --force to write it
-        route("film", ("--initial", "estimate", "--force"))
+        route("film", ("--initial", "estimate", "--force"), seed=seed)
     else:
         main()

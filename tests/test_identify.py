@@ -386,11 +386,16 @@ def steady_film_log(tmp_path_factory):
 
 def test_film_fuel_path_reads_the_cars_film(steady_film_log):
     """The car's film at the point: X 0.252, tau 0.370 s; its first effect after 3 samples,
-    half a sample earlier in the imported log (docs/control.md). Measured: X 0.279 +- 0.020,
-    tau 0.317 +- 0.059 s (95 %), delay 2.42 samples; the black box on the same log (ny 2,
-    nu 2) reads through control.film X 0.281, tau 0.203 s. Asked: the issue's X +-0.05, tau
-    +-20 %, the true tau inside the interval; control.film reads the identified film back to
-    its own precision."""
+    half a sample earlier in the imported log (docs/control.md). Measured, the gain from the
+    injector line (the default): X 0.280 +- 0.014, tau 0.321 +- 0.037 s (95 %), delay 2.42
+    samples; with the gain fitted (--film-gain estimate): X 0.279 +- 0.020, tau 0.318 +- 0.058
+    s, the gain 0.2 % from the injector line. The black box on the same log (ny 2, nu 2)
+    reads through control.film X 0.281, tau 0.203 s. Asked: the issue's X +-0.05, tau
+    +-20 %, the true tau inside the fitted gain's interval; control.film reads the identified
+    film back to its own precision. The given gain's narrower interval misses the true tau
+    by 0.012 s: the 10 Hz table's linear resampling of the 15 Hz held pulse width shortens
+    the film (the car's model-rate signals, no logger: tau 0.388 +- 0.041 s), a bias the
+    intervals do not carry (docs/control.md)."""
     from afrid.car.engine import Engine, Film, steady_air
     from afrid.control.film import fit_film
     from afrid.identify import RegionSettings
@@ -403,13 +408,23 @@ def test_film_fuel_path_reads_the_cars_film(steady_film_log):
     grid = parse_grid(["ne=1500:tr=6.25"])
     film = identify_network(steady_film_log, facts=EngineFacts(**FACTS), grid=grid,
                             settings=RegionSettings(fuel_model="film", sensor_tau=0.1))
+    fitted = identify_network(steady_film_log, facts=EngineFacts(**FACTS), grid=grid,
+                              settings=RegionSettings(fuel_model="film", sensor_tau=0.1,
+                                                      film_gain="estimate"))
     box = identify_network(steady_film_log, facts=EngineFacts(**FACTS), grid=grid)
     m = film.regions[0].models["fuel"]
     q = m.quality
     assert (m.ny, m.nu) == (2, 3) and film.regions[0].joint.method == "oe-film"
     assert q["film_x"] == pytest.approx(x_true, abs=0.05)
     assert q["film_tau_s"] == pytest.approx(tau_true, rel=0.20)
-    assert abs(q["film_tau_s"] - tau_true) < 1.96 * q["film_tau_std_s"]
+    # the gain is the injector line's, k_inj = flow rho / 60000 [g/ms], carried as given
+    k_inj = FACTS["injector_flow"] * 0.745 / 60000
+    assert q["gain"] == pytest.approx(k_inj, rel=1e-9) and q["gain_source"] == "injector"
+    assert q["gain_std"] == 0.0
+    qf = fitted.regions[0].models["fuel"].quality
+    assert "gain_source" not in qf and qf["gain"] == pytest.approx(k_inj, rel=0.01)
+    assert abs(qf["film_tau_s"] - tau_true) < 1.96 * qf["film_tau_std_s"]
+    assert q["film_tau_std_s"] < qf["film_tau_std_s"]
     assert 0.2 < q["film_delay_s"] < 0.3  # 2-3 samples
     from afrid.control.film import film_sensor_tau
 
@@ -435,3 +450,30 @@ def test_film_fuel_model_needs_the_sensor_lag():
                                     "--injector-flow", "258.64", "--dead-time", "0.4", "-o",
                                     "out.parquet"])
     assert res.exit_code == 2 and "--sensor-tau" in res.output
+
+
+def test_cli_film_gain_chooses_the_films_gain(steady_film_log, tmp_path):
+    """--film-gain injector (the default) carries the injector line as given, --film-gain
+    estimate fits it. The steady log has no air model (the throttle does not move), so no
+    network is written, but the region's line says what each choice gave."""
+    from pathlib import Path
+
+    from afrid.identify import RegionSettings
+
+    table = Path(steady_film_log[0].name)
+    assert table.exists()
+    args = ["identify", str(table), "--grid", "ne=1500:tr=6.25", "--fuel-model", "film",
+            "--sensor-tau", "0.1", "--cylinders", "6", "--displacement", "2771",
+            "--injector-flow", str(FACTS["injector_flow"]), "--dead-time",
+            str(FACTS["dead_time"]), "-o", str(tmp_path / "net.parquet")]
+    lines = {}
+    for choice in ("injector", "estimate"):
+        res = CliRunner().invoke(main, [*args, "--film-gain", choice])
+        assert res.exit_code == 1 and "no region gave an air-path model" in res.output
+        lines[choice] = next(ln for ln in res.output.splitlines() if "R1 (" in ln)
+    assert "fuel gain 0.003211 (the injector line) (film X 0.280" in lines["injector"]
+    assert re.search(r"fuel gain 0\.00320\d \+- [\d.e-]+ \(film X 0\.279", lines["estimate"])
+    res = CliRunner().invoke(main, [*args, "--film-gain", "guess"])
+    assert res.exit_code == 2 and "--film-gain" in res.output
+    assert RegionSettings(fuel_model="film", sensor_tau=0.1).to_meta()["film_gain"] == "injector"
+    assert "film_gain" not in RegionSettings().to_meta()

@@ -28,7 +28,9 @@ _EXAMPLES = examples(
     "afrid identify drive1.parquet --sensor-tau 0.1 --initial estimate --nu 1:3 \\",
     "    --cylinders 6 --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 \\",
     "    --validate drive2.parquet --force -o net-lag.parquet",
-    "afrid identify drive1.parquet --fuel-model film --sensor-tau 0.1 --cylinders 6 \\",
+    "afrid synth --drive --film --fuel-trim-prbs 3 --seed 1 -o film1.mlg",
+    "afrid import film1.mlg --keep MAP,Gego,DFCO,CLT --rate 10 -o film1.parquet",
+    "afrid identify film1.parquet --fuel-model film --sensor-tau 0.1 --cylinders 6 \\",
     "    --displacement 2771 --injector-flow 258.64 --dead-time 0.4033 -o film.parquet",
     "afrid inspect --model net.parquet",
 )
@@ -47,7 +49,9 @@ def _region_line(r) -> str:
                 film = (f" (film X {q['film_x']:.3f} +- {1.96 * q['film_x_std']:.2g}, tau "
                         f"{q['film_tau_s']:.3f} +- {1.96 * q['film_tau_std_s']:.2g} s, delay "
                         f"{q['film_delay_s']:.3f} s)")
-            parts.append(f"{path} gain {q['gain']:.4g} +- {1.96 * q['gain_std']:.2g}{film}")
+            spread = (" (the injector line)" if q.get("gain_source") == "injector"
+                      else f" +- {1.96 * q['gain_std']:.2g}")
+            parts.append(f"{path} gain {q['gain']:.4g}{spread}{film}")
     fit = r.figures.get("fit_holdout")
     tail = f", held-out local fit {fit:.1f} %" if fit is not None else ""
     return f"{r.point.describe()}: {r.seconds:.1f} s, {'; '.join(parts)}{tail}"
@@ -134,6 +138,12 @@ def _write_report(result, directory: str) -> None:
               help="The fuel path's local model: 'arx' (black box, order and delays by the "
                    "structure search) or 'film' (the X-tau wall film behind a fractional "
                    "delay and the sensor lag, fitted by output error; needs --sensor-tau).")
+@click.option("--film-gain", type=click.Choice(["injector", "estimate"]), default="injector",
+              show_default=True,
+              help="With --fuel-model film, the film's static gain: 'injector' (the injector "
+                   "line of --injector-flow and --dead-time: a film in equilibrium passes all "
+                   "the fuel injected) or 'estimate' (fitted from lambda, a check of the "
+                   "facts).")
 @click.option("--sensor-tau", type=Number(0.0), default=None, metavar="S",
               help="The lambda sensor's lag [s] (its data sheet; about 0.1 for a wideband). "
                    "Needed by --fuel-model film (the lag is part of the film's model); with "
@@ -155,7 +165,8 @@ def _write_report(result, directory: str) -> None:
 @handle_errors
 def command(log_paths, output, grids, cylinders, displacement, injector_flow, dead_time,
             fuel_density, holdout, validate_paths, after_cut, min_seconds, max_uncertainty,
-            fuel_model, sensor_tau, initial, ny, nu, report_dir, force) -> None:
+            fuel_model, film_gain, sensor_tau, initial, ny, nu, report_dir,
+            force) -> None:
     """Identify the AFR network from imported drive logs (afrid import).
 
     Counts running, fuelled, warm data with the lambda sensor in range; finds the regions
@@ -186,8 +197,8 @@ def command(log_paths, output, grids, cylinders, displacement, injector_flow, de
     grid = parse_grid(grids) if grids else None
     settings = RegionSettings(min_seconds=min_seconds, max_uncertainty=max_uncertainty / 100,
                               fuel_model=fuel_model, sensor_tau=sensor_tau,
-                              initial=initial == "estimate", ny=parse_span(ny, "--ny", 1),
-                              nu=parse_span(nu, "--nu", 1))
+                              film_gain=film_gain, initial=initial == "estimate",
+                              ny=parse_span(ny, "--ny", 1), nu=parse_span(nu, "--nu", 1))
     rules = DataRules(after_cut=after_cut)
     logs = [lg for p in log_paths
             for lg in drive_logs(read_table(p, kind=("signals",)), rules=rules)]

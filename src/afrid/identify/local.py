@@ -50,12 +50,14 @@ from .twoinput import (
 )
 
 __all__ = ["SELECTION_FRACTION", "MAX_UNCERTAINTY", "Z95", "RegionSettings", "RegionFit",
-           "fit_region", "region_records"]
+           "fit_region", "region_records", "film_step_band"]
 
 SELECTION_FRACTION = 0.3
 #: largest accepted half width of a static gain's 95 % interval, relative to the gain
 MAX_UNCERTAINTY = 0.25
 Z95 = 1.959964
+#: a given-gain film's X at or above this is at its bound (0.999): not a film
+FILM_X_BOUND = 0.99
 _SIGNS = {"air": 1.0, "fuel": -1.0}  # more throttle: leaner; more fuel: richer
 
 
@@ -77,6 +79,10 @@ class RegionSettings:
     #: estimate every stretch's initial state (``True``) or start it from the steady state
     #: at its warm-up's first sample
     initial: bool = False
+    #: the film's static gain: ``"injector"`` (the injector line of the tuner's facts: a
+    #: film in equilibrium passes all the fuel injected, so the relative gain is
+    #: ``-1 / (fp_e - t_dead)``) or ``"estimate"`` (fitted, a check of the facts)
+    film_gain: str = "injector"
 
     def __post_init__(self) -> None:
         if self.fuel_model not in ("arx", "film"):
@@ -87,6 +93,9 @@ class RegionSettings:
                               "wideband)")
         if self.sensor_tau is not None:
             non_negative(self.sensor_tau, "--sensor-tau", error=DesignError)
+        if self.film_gain not in ("injector", "estimate"):
+            raise DesignError(f"film gain must be 'injector' or 'estimate', got "
+                              f"{self.film_gain!r}")
         if not isinstance(self.initial, bool):
             raise DesignError(f"initial must be True or False, got {self.initial!r}")
 
@@ -102,6 +111,7 @@ class RegionSettings:
                 "warm_s": self.warm, "max_uncertainty": self.max_uncertainty,
                 "ny": list(self.ny), "nu": list(self.nu), "d_max_s": self.d_max_seconds,
                 "fuel_model": self.fuel_model, "sensor_tau_s": self.sensor_tau,
+                **({"film_gain": self.film_gain} if self.fuel_model == "film" else {}),
                 "input_lag_s": self.input_lag,
                 "initial": "estimate" if self.initial else "warm"}
 
@@ -205,6 +215,23 @@ def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
                 f"dynamics ({detail}); {_advice(path)}")
     if not (math.isfinite(sd) and abs(g) > 0):
         return f"not identifiable ({detail}); {_advice(path)}"
+    if path == "fuel" and joint.fixed_fuel_gain:
+        x, x_half = joint.film["x"], Z95 * joint.film["x_std"]
+        if x >= FILM_X_BOUND or not x_half < 0.5:  # at its bound, or anywhere in 0-1
+            where = "at its bound" if x >= FILM_X_BOUND else "its interval spans 0-1"
+            return (f"the X-tau film does not describe the fuel path here: X {x:.3f} +- "
+                    f"{x_half:.2g} ({where}), tau {joint.film['tau']:.3f} s "
+                    f"({figures['seconds']:.1f} s); check --sensor-tau, or identify the fuel "
+                    "path as a black box (--fuel-model arx)")
+        band = film_step_band(joint.film)
+        if not band <= settings.max_uncertainty:
+            return (f"too little information: the film's step response is known to +-"
+                    f"{100 * band:.0f} % of its final value (95 %), more than "
+                    f"{100 * settings.max_uncertainty:.0f} % (film X {joint.film['x']:.3f} +- "
+                    f"{Z95 * joint.film['x_std']:.2g}, tau {joint.film['tau']:.3f} +- "
+                    f"{Z95 * joint.film['tau_std']:.2g} s, {figures['seconds']:.1f} s); "
+                    f"{_advice(path)}")
+        return None
     if np.sign(g) != _SIGNS[path]:
         return (f"wrong sign: lambda should fall with more {'fuel' if path == 'fuel' else 'air'}"
                 f" ({detail}); something else moves lambda here; {_advice(path)}")
@@ -213,6 +240,17 @@ def _check_path(path: str, joint: TwoInputModel, figures: Mapping[str, Any],
                 f" of the gain, more than {100 * settings.max_uncertainty:.0f} % ({detail}); "
                 f"{_advice(path)}")
     return None
+
+
+def film_step_band(film: Mapping[str, float]) -> float:
+    """Half width of the 95 % band of a unit-gain film's step response, largest over time.
+
+    The response is ``1 - X exp(-t / tau)``: its sensitivity to ``X`` is largest at ``t = 0``
+    (1), to ``tau`` at ``t = tau`` (``X / (e tau)``); the two in quadrature bound the band
+    (the film's own correlation left out). Where ``X`` is near 0, ``tau`` does not matter.
+    """
+    x, tau = film["x"], film["tau"]
+    return Z95 * math.hypot(film["x_std"], x * film["tau_std"] / (math.e * tau))
 
 
 def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
@@ -241,6 +279,8 @@ def _paper_model(path: str, joint: TwoInputModel, steady: Mapping[str, float],
                   "film_tau_std_s": f["tau_std"],
                   "film_delay_s": (f["delay"] + f["frac"]) * sample_time,
                   "film_sensor_tau_s": f["sensor_tau"]})
+        if joint.fixed_fuel_gain:
+            q["gain_source"] = "injector"
     return LocalARX(a=a, b=sign * scale * b, d=joint.structure.d_air if path == "air"
                     else joint.structure.d_fuel, u_e=u_e,
                     y_e=steady["ma_e"] if path == "air" else steady["mf_e"],
@@ -292,7 +332,9 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
             joint = fit_film_fuel(records, joint, sample_time=ts,
                                   sensor_tau=float(settings.sensor_tau or 0.0),
                                   d_max=max(1, int(round(settings.d_max_seconds / ts))),
-                                  initial=settings.initial)
+                                  initial=settings.initial,
+                                  gain=(-1.0 / (steady["fp_e"] - facts.dead_time)
+                                        if settings.film_gain == "injector" else None))
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
     joint = replace(joint, structure_std=structure_spread(candidates))

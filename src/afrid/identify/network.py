@@ -232,12 +232,12 @@ def identify_network(
     # 0.205 at 1,200 1/min). The most common chosen order wins; the others are refitted,
     # unless the refit loses a model the region had (a model of another order is better
     # than none: the network would extrapolate there from its neighbours).
-    orders = [f.joint.structure.ny for f in fits if f.joint is not None]
+    orders = [f.joint.search_ny for f in fits if f.joint is not None]
     if orders:
         common = max(set(orders), key=lambda k: (orders.count(k), -k))
         fixed = replace(settings, ny=(common, common))
         for h, f in enumerate(fits):
-            if f.joint is None or f.joint.structure.ny == common:
+            if f.joint is None or f.joint.search_ny == common:
                 continue
             refit = fit(h, fixed)
             if all(refit.models.get(p) is not None or f.models.get(p) is None

@@ -19,6 +19,8 @@ def _f(x: float | None, fmt: str = "{:.1f}") -> str:
 
 def _gain(m, unit: str) -> str:
     q = m.quality
+    if q.get("gain_source") == "injector":
+        return f"{q['gain']:.4g} g/cyl per {unit} (the injector line)"
     return f"{q['gain']:.4g} +- {Z95 * q['gain_std']:.2g} g/cyl per {unit}"
 
 

@@ -183,11 +183,24 @@ class TwoInputModel:
         a, b = self.coefficients(path)
         return float(b.sum() / (1.0 + a.sum()))
 
+    @property
+    def search_ny(self) -> int:
+        """The denominator order the structure search chose (the film's air path has one
+        pole more, the film's, :func:`fit_film_fuel`)."""
+        return int(self.film.get("air_order", self.structure.ny))
+
+    @property
+    def fixed_fuel_gain(self) -> bool:
+        """The fuel gain was given, not fitted (:func:`fit_film_fuel` with ``gain``)."""
+        return bool(self.film.get("gain_fixed", 0.0))
+
     def gain_std(self, path: str) -> float:
         """Standard deviation of :meth:`gain`: :meth:`gain_std_estimate` (or the pooled
         visit-to-visit one, :attr:`visit_std_pooled`, where larger) and, in quadrature, the
         structure's (:attr:`structure_std`) and the one the fuel following carries
-        (:attr:`following_std`): separate sources of error."""
+        (:attr:`following_std`): separate sources of error. Zero for a given gain."""
+        if path == "fuel" and self.fixed_fuel_gain:
+            return 0.0
         within = max(self.gain_std_estimate(path), self.visit_std_pooled.get(path, 0.0))
         return math.hypot(within, self.structure_std.get(path, 0.0),
                           self.following_std.get(path, 0.0))
@@ -195,7 +208,9 @@ class TwoInputModel:
     def gain_std_estimate(self, path: str) -> float:
         """Standard deviation of :meth:`gain` within the structure: the delta method on
         ``cov``, or the jackknife over groups of records where that is larger
-        (:func:`_jackknife`)."""
+        (:func:`_jackknife`). Zero for a given gain."""
+        if path == "fuel" and self.fixed_fuel_gain:
+            return 0.0
         return max(self.gain_std_sandwich(path), self.jackknife.get(path, 0.0))
 
     def gain_std_sandwich(self, path: str) -> float:
@@ -759,7 +774,8 @@ def _demeaned(v: np.ndarray, batch: _Batch) -> np.ndarray:
 
 
 def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_time: float,
-                  sensor_tau: float, d_max: int, initial: bool = False) -> TwoInputModel:
+                  sensor_tau: float, d_max: int, initial: bool = False,
+                  gain: float | None = None) -> TwoInputModel:
     """The joint model with its fuel path as the X-tau film behind a fractional delay.
 
     The fuel path becomes ``g (1 - s) z^-n [(1 - f) + f z^-1] [(1 - X) + (X - a) z^-1] /
@@ -773,6 +789,21 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     :func:`fit_two_input` (Newey-West, jackknife), in the film's parameters, carried to the
     coefficients by their Jacobian; those of ``X``, ``tau`` and ``f`` the larger of the
     sandwich's and a jackknife's over the region's visits.
+
+    **The film's load term.** A real film's ``X`` and ``tau`` grow with the air mass, so
+    around a steady state the fuel reaching the cylinder also moves with the air: linearised,
+    ``d m_cyl = ... + c a (1 - z^-1) / (1 - a z^-1) d m_a``, with no static part (a film in
+    equilibrium passes all the fuel injected, whatever its ``X`` and ``tau``). The air path
+    is therefore the black box's manifold ``B_a / A_a`` times ``((1 + k) - (a + k) z^-1) /
+    (1 - a z^-1)``, one parameter ``k`` more, the film's pole shared; its static gain stays
+    the manifold's. Without it the film read the load term as a slower film (on the film
+    route tau +91 % at R4; with it +7 %, docs/control.md). The air path has one pole and one
+    tap more than the search's structure (:attr:`TwoInputModel.search_ny`).
+
+    ``gain``: the static gain ``g`` given (the injector line, ``afrid identify --film-gain
+    injector``): a film in equilibrium passes all the fuel injected, so only ``X, a, f`` and
+    the air path are fitted, and the air gain no longer shares the lambda with a free fuel
+    gain (on the film route R2's air interval went from +-47 % to +-17 %, docs/control.md).
 
     Raises
     ------
@@ -798,7 +829,11 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
                 v2 = _path_response(np.r_[-(a + s_pole), a * s_pole],
                                     -np.convolve(num, [1.0, -1.0]), batch.uf)
                 X = np.column_stack([_demeaned(v1, batch), _demeaned(v2, batch)])
-                c, *_ = np.linalg.lstsq(X, y_air, rcond=None)
+                if gain is None:
+                    c, *_ = np.linalg.lstsq(X, y_air, rcond=None)
+                else:  # g given: the response is linear in g X alone
+                    gx, *_ = np.linalg.lstsq(X[:, 1:], y_air - gain * X[:, 0], rcond=None)
+                    c = np.r_[gain, gx[0]]
                 if not np.isfinite(c[0]) or c[0] == 0.0:  # the fuel does not move lambda
                     continue
                 x = float(np.clip(c[1] / c[0], 0.0, 0.999))
@@ -807,12 +842,24 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
     if not starts:
         raise IdentificationError("no film fits the fuel input: it does not move lambda")
     starts.sort(key=lambda t: t[0])
-    lo = np.r_[np.full(na + nua, -np.inf), -np.inf, 0.0, math.exp(-20.0), 0.0]
-    hi = np.r_[np.full(na + nua, np.inf), np.inf, 0.999, pole_limit(T), _FRAC_MAX]
+    # z = [a_air, b_air (free), k (the film's load term), g, X, a, f]; g left out when given
+    lo = np.r_[np.full(na + nua, -np.inf), -np.inf, -np.inf, 0.0, math.exp(-20.0), 0.0]
+    hi = np.r_[np.full(na + nua, np.inf), np.inf, np.inf, 0.999, pole_limit(T), _FRAC_MAX]
+    if gain is not None:
+        lo, hi = np.delete(lo, -4), np.delete(hi, -4)
+        starts = [(c, n, p[1:]) for c, n, p in starts]
+    k_at = na + nua
+
+    def full(z: np.ndarray) -> np.ndarray:
+        return z if gain is None else np.r_[z[:-3], gain, z[-3:]]
 
     def coef(z: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+        z = full(z)
         a_f, b_f = _film_coef(z[-3], z[-2], s_pole, n, z[-4], z[-1])
-        return z[:na], np.r_[np.zeros(da), z[na:na + nua]], a_f, b_f
+        a, k = z[-2], z[k_at]  # the manifold's air through the film's load term (docstring)
+        a_a = np.convolve(np.r_[1.0, z[:na]], [1.0, -a])[1:]
+        b_a = np.convolve(np.r_[np.zeros(da), z[na:k_at]], [1.0 + k, -(a + k)])
+        return a_a, b_a, a_f, b_f
 
     best = None
     tried = set()
@@ -820,7 +867,7 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
         if n in tried or cost0 > FILM_RUNNER_UP * starts[0][0]:
             continue
         tried.add(n)
-        z0 = np.clip(np.r_[air0, film0], lo + 1e-12, hi - 1e-12)
+        z0 = np.clip(np.r_[air0, 0.0, film0], lo + 1e-12, hi - 1e-12)
         with np.errstate(over="ignore", invalid="ignore"):  # a trial step may diverge
             res = least_squares(lambda z, n=n: _residuals(coef(z, n), batch, True, initial), z0,
                                 bounds=(lo, hi), x_scale="jac", ftol=1e-6, xtol=1e-6,
@@ -845,8 +892,9 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
         dn[i] -= h
         D[:, i] = (flat(up) - flat(dn)) / (2 * h)
     a_a, b_a, a_f, b_f = wrap(z)
-    g, x, a, f = z[-4:]
-    s_film = Structure(ny=na, nu_air=nua, d_air=da, nu_fuel=3, d_fuel=n - 1, ny_fuel=2)
+    g, x, a, f = full(z)[-4:]
+    s_film = Structure(ny=na + 1, nu_air=nua + 1, d_air=da, nu_fuel=3, d_fuel=n - 1,
+                       ny_fuel=2)
     model = TwoInputModel(structure=s_film, a_air=a_a, b_air=b_a, a_fuel=a_f, b_fuel=b_f,
                           cov=D @ cov_z @ D.T, method="oe-film", sigma2=float(e @ e) / dof,
                           n_rows=int(e.size), cond=joint.cond)
@@ -862,5 +910,7 @@ def fit_film_fuel(records: Sequence[Record], joint: TwoInputModel, *, sample_tim
           for k, v in film_grads.items()}
     film = {"x": float(x), "x_std": sd["x"], "tau": float(-T / math.log(a)),
             "tau_std": sd["tau"], "frac": float(f), "frac_std": sd["frac"],
-            "delay": float(n), "sensor_tau": float(sensor_tau)}
+            "delay": float(n), "sensor_tau": float(sensor_tau),
+            "gain_fixed": float(gain is not None), "load": float(z[k_at]),
+            "load_std": float(math.sqrt(max(cov_z[k_at, k_at], 0.0))), "air_order": float(na)}
     return replace(model, film=film, jackknife={p: jk[p] for p in INPUTS if p in jk})
