@@ -337,7 +337,11 @@ def fit_region(point: GridPoint, logs: Sequence[DriveLog], train: Sequence[np.nd
                                         if settings.film_gain == "injector" else None))
     except IdentificationError as exc:
         return refuse(f"{exc} ({in_stretches:.1f} s)")
-    joint = replace(joint, structure_std=structure_spread(candidates))
+    # the structures' spread is the black boxes'; a given fuel gain has none
+    spread = structure_spread(candidates)
+    if joint.fixed_fuel_gain:
+        spread.pop("fuel", None)
+    joint = replace(joint, structure_std=spread)
     following = fuel_following(records, max(int(round(FOLLOWING_SECONDS / ts)), 1))
     joint = replace(joint, following_std={"air": abs(following) * joint.gain_std("fuel")})
     figures: dict[str, Any] = {
